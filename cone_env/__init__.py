@@ -1,0 +1,24 @@
+"""cone-env: sequential multi-attacker, single-defender target defense in a cone.
+
+PettingZoo module convention: ``cone_env.env()`` (AEC, wrapped),
+``cone_env.raw_env`` (AEC, unwrapped) and ``cone_env.parallel_env()``.
+"""
+
+from cone_env.core import BatchGame, Event
+from cone_env.params import PAPER_PARAMS, Assumptions, GameParams
+from cone_env.pz_env import ConeDefenseParallelEnv, env, parallel_env, raw_env
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "PAPER_PARAMS",
+    "Assumptions",
+    "BatchGame",
+    "ConeDefenseParallelEnv",
+    "Event",
+    "GameParams",
+    "__version__",
+    "env",
+    "parallel_env",
+    "raw_env",
+]

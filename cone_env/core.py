@@ -1,0 +1,435 @@
+"""The batched game core: state, one ``step`` for B games at once, observations.
+
+Every consumer runs the game through :class:`BatchGame`: the PettingZoo envs and
+the Gymnasium views (batch 1), the SB3 ``VecEnv`` (batch = number of envs) and the
+evaluator (batch = number of trials). There is no other copy of the dynamics.
+
+Rules (SPEC section 2): first-order kinematics (eq. dyn) integrated with step
+``dt``; the side walls slide both players, the defender also slides along the
+outer arc; capture, breach and evasion are tested on the motion segments of the
+step and the earliest wins (a tie goes to capture, as in the paper's definition
+where capture needs only zero distance and breach needs positive distance); an
+engagement longer than ``max_engagement_time`` times out. The next attacker
+appears on the outer arc at the end of the step in which the previous
+engagement ended; the defender keeps its position.
+
+Randomness: each game owns a ``numpy.random.Generator``. At ``reset`` it draws
+all ``num_attackers`` entry angles of the episode at once, so a game's episode
+depends only on its own seed and the actions, never on its batch neighbours.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from cone_env.geometry import _crossing, clamp_to_disc, slide_in_sector, wall_frames
+from cone_env.params import GameParams
+
+__all__ = [
+    "ATTACKER_OBS_FIELDS",
+    "DEFENDER_OBS_FIELDS",
+    "EVENT_NAMES",
+    "OBS_DIM",
+    "BatchGame",
+    "Event",
+    "StepResult",
+    "obs_bounds",
+    "trial_seeds",
+    "validate_actions",
+]
+
+
+class Event:
+    """Integer codes of the event that ends an engagement (0: the engagement goes on)."""
+
+    NONE = 0
+    CAPTURE = 1
+    BREACH = 2
+    EVASION = 3
+    TIMEOUT = 4
+
+
+EVENT_NAMES: tuple[str | None, ...] = (None, "capture", "breach", "evasion", "timeout")
+"""``EVENT_NAMES[code]``; index 0 (no event) is ``None``."""
+
+OBS_DIM = 7
+DEFENDER_OBS_FIELDS = (
+    "defender_x / R_out",
+    "defender_y / R_out",
+    "attacker_x / R_out (0 if no attacker is active)",
+    "attacker_y / R_out (0 if no attacker is active)",
+    "attacker active (1) or not (0)",
+    "time in the engagement / max_engagement_time",
+    "attackers remaining, the active one included / num_attackers",
+)
+ATTACKER_OBS_FIELDS = (
+    "attacker_x / R_out",
+    "attacker_y / R_out",
+    "defender_x / R_out (0 unless sensed)",
+    "defender_y / R_out (0 unless sensed)",
+    "defender sensed: |x_D - x_A| <= rho_a (1) or not (0)",
+    "time in the engagement / max_engagement_time",
+    "attackers remaining, the active one included / num_attackers",
+)
+
+
+def obs_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of both observation vectors (float32)."""
+    low = np.array([-1, -1, -1, -1, 0, 0, 0], dtype=np.float32)
+    high = np.ones(OBS_DIM, dtype=np.float32)
+    return low, high
+
+
+def trial_seeds(seed: int, n: int) -> list[int]:
+    """Independent per-game seeds for a batch of ``n`` games started from ``seed``.
+
+    Game ``i`` of a batched run seeded with ``seed`` plays exactly the episode of a
+    single game reset with ``trial_seeds(seed, n)[i]``.
+    """
+    children = np.random.SeedSequence(seed).spawn(n)
+    return [int(c.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1)) for c in children]
+
+
+def validate_actions(u: np.ndarray, batch: int, who: str) -> np.ndarray:
+    """Check a ``(batch, 2)`` velocity command and scale rows of norm > 1 to norm 1."""
+    u = np.asarray(u, dtype=np.float64)
+    if u.shape != (batch, 2):
+        raise ValueError(f"{who} action must have shape {(batch, 2)}, got {u.shape}")
+    if not np.isfinite(u).all():
+        bad = u[~np.isfinite(u).all(1)][0]
+        raise ValueError(f"{who} action must be finite, got {bad.tolist()}")
+    # divide by the largest component first so that huge commands do not overflow
+    m = np.abs(u).max(1)
+    big = m > 0.5  # only these rows can have norm > 1
+    if big.any():
+        u = u.copy()
+        v = u[big] / m[big, None]
+        n = np.sqrt((v * v).sum(1))
+        w = n * m[big] > 1.0
+        u[np.flatnonzero(big)[w]] = v[w] / n[w, None]
+    return u
+
+
+@dataclass
+class StepResult:
+    """What one batched step produced, per game (arrays of length B)."""
+
+    event: np.ndarray
+    """``Event`` code of the engagement that ended in this step (0 if none)."""
+    event_point: np.ndarray
+    """``(B, 2)`` attacker position at the event (NaN-free; zeros where no event)."""
+    reward: np.ndarray
+    """Defender reward: +1 on capture, else 0 (the attacker's is its negative)."""
+    terminated: np.ndarray
+    """The episode ended in this step (all ``num_attackers`` engagements played)."""
+
+
+class BatchGame:
+    """State and dynamics of ``batch_size`` independent games.
+
+    Attributes are plain numpy arrays with a leading batch axis; read them freely,
+    change them only through :meth:`reset` and :meth:`step`. ``pos[0]`` (alias
+    ``xd``) holds the defenders' positions, ``pos[1]`` (alias ``xa``) the active
+    attackers'.
+    """
+
+    def __init__(self, params: GameParams, batch_size: int = 1) -> None:
+        if (
+            isinstance(batch_size, bool)
+            or not isinstance(batch_size, (int, np.integer))
+            or batch_size < 1
+        ):
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        if not isinstance(params, GameParams):
+            raise ValueError(f"params must be a GameParams, got {type(params).__name__}")
+        self.params = params
+        self.batch_size = b = int(batch_size)
+        n = params.num_attackers
+        self.pos = np.zeros((2, b, 2))
+        self.theta_a0 = np.zeros(b)
+        """Entry angle of each game's active attacker."""
+        self.arrivals = np.zeros((b, n))
+        """Entry angles of all the episode's attackers, drawn at reset."""
+        self.engagement = np.zeros(b, dtype=np.int64)
+        """Index of the current engagement (= engagements completed)."""
+        self.t_steps = np.zeros(b, dtype=np.int64)
+        """Steps played in the current engagement."""
+        self.steps = np.zeros(b, dtype=np.int64)
+        """Steps played in the episode."""
+        self.counts = np.zeros((b, 5), dtype=np.int64)
+        """Outcome counts per game, indexed by ``Event`` code (column 0 unused)."""
+        self.done = np.ones(b, dtype=bool)
+        self.started = False
+        self.rngs: list[np.random.Generator | None] = [None] * b
+        # constants of the step, cached because at small batch sizes the per-call
+        # overhead of numpy, not arithmetic, is the cost
+        self._speed = np.array([params.dt, params.nu * params.dt])[:, None, None]
+        self._max_steps = params.max_engagement_steps
+        self._r_out = params.r_out
+        self._r_out2 = params.r_out**2
+        self._rho_a2 = params.rho_a**2
+        self._obs_scale = 1.0 / params.r_out
+        self._t_scale = params.dt / params.max_engagement_time
+        self._nT = wall_frames(params.phi)[1].T.copy()
+        # no breach (capture) is possible within a step that ends farther than these
+        self._breach_guard2 = (params.r0 + params.nu * params.dt) ** 2
+        self._capture_guard2 = (params.capture_radius + (1.0 + params.nu) * params.dt) ** 2
+        # radii and directions of the three swept tests: capture, breach, evasion
+        # (the outer radius is inflated by 1e-12 so an attacker placed on the arc
+        # by rounding is not counted as leaving it)
+        radii = np.array([params.capture_radius, params.r0, params.r_out * (1 + 1e-12)])
+        self._event_r2 = np.square(radii)[:, None]
+        self._event_sign = np.array([1.0, 1.0, -1.0])[:, None]
+        self._all_live = False
+        self._t_max = 0
+        self._remaining = np.zeros(b)
+
+    @property
+    def xd(self) -> np.ndarray:
+        """``(B, 2)`` defender positions (a view of ``pos[0]``)."""
+        return self.pos[0]
+
+    @property
+    def xa(self) -> np.ndarray:
+        """``(B, 2)`` attacker positions (a view of ``pos[1]``)."""
+        return self.pos[1]
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self,
+        seeds: Sequence[int | None] | int | None = None,
+        mask: np.ndarray | None = None,
+    ) -> None:
+        """Start new episodes for the games in ``mask`` (all by default).
+
+        ``seeds``: one seed per reset game (or an int for a batch of one, or None).
+        A ``None`` seed continues the game's generator (a fresh random one the first
+        time), so unseeded resets after a seeded one are reproducible.
+        """
+        idx = np.arange(self.batch_size) if mask is None else np.flatnonzero(mask)
+        if seeds is None or isinstance(seeds, (int, np.integer)):
+            if isinstance(seeds, (int, np.integer)) and len(idx) != 1:
+                raise ValueError("an integer seed needs a batch of one; pass one seed per game")
+            seeds = [seeds] * len(idx) if seeds is None else [int(seeds)]
+        if len(seeds) != len(idx):
+            raise ValueError(
+                f"seeds must have one entry per reset game ({len(idx)}), got {len(seeds)}"
+            )
+        p = self.params
+        for i, s in zip(idx, seeds, strict=True):
+            if s is not None:
+                self.rngs[i] = np.random.default_rng(int(s))
+            elif self.rngs[i] is None:
+                self.rngs[i] = np.random.default_rng()
+            self.arrivals[i] = self.rngs[i].uniform(-p.phi, p.phi, p.num_attackers)
+        self.pos[0, idx] = 0.0
+        self.engagement[idx] = 0
+        self.steps[idx] = 0
+        self.counts[idx] = 0
+        self.done[idx] = False
+        self._spawn(idx)
+        self._all_live = not self.done.any()
+        self._t_max = int(self.t_steps.max())
+        self.started = True
+
+    def _spawn(self, idx: np.ndarray) -> None:
+        """Place the next attacker of each game in ``idx`` on the outer arc."""
+        th = self.arrivals[idx, self.engagement[idx]]
+        self.theta_a0[idx] = th
+        self.pos[1, idx, 0] = self._r_out * np.cos(th)
+        self.pos[1, idx, 1] = self._r_out * np.sin(th)
+        self.t_steps[idx] = 0
+        n = self.params.num_attackers
+        self._remaining[idx] = (n - self.engagement[idx]) / n
+
+    # ------------------------------------------------------------------- step
+    def step(self, u_d: np.ndarray, u_a: np.ndarray) -> StepResult:
+        """Advance every unfinished game by one step of ``dt``.
+
+        ``u_d``, ``u_a``: ``(B, 2)`` velocity commands as fractions of each player's
+        maximum speed; rows of norm > 1 act as their unit direction. Finished games
+        do not move and report no event.
+        """
+        if not self.started:
+            raise RuntimeError("BatchGame.step() called before reset()")
+        p0 = self.pos
+        q = p0 + self._commands(u_d, u_a) * self._speed
+        # Fast path. Most steps of most games touch no boundary and can end in no
+        # event; four reductions prove it for the whole batch, and then the exact
+        # path would return q unchanged.
+        if self._all_live and self._t_max + 1 < self._max_steps:
+            r2 = (q * q).sum(2)
+            rel = q[1] - q[0]
+            if (
+                (q @ self._nT).min() >= 0.0
+                and r2.max() <= self._r_out2
+                and r2[1].min() > self._breach_guard2
+                and (rel * rel).sum(1).min() > self._capture_guard2
+            ):
+                self.pos = q
+                self.steps += 1
+                self.t_steps += 1
+                self._t_max += 1
+                b = self.batch_size
+                none = np.zeros(b, dtype=np.int64)
+                return StepResult(none, np.zeros((b, 2)), np.zeros(b), np.zeros(b, dtype=bool))
+        return self._step_exact(p0, q)
+
+    def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:
+        """Validated ``(2, B, 2)`` commands; rows of norm > 1 scaled to norm 1."""
+        b = self.batch_size
+        u_d = np.asarray(u_d)
+        u_a = np.asarray(u_a)
+        if u_d.shape != (b, 2):
+            raise ValueError(f"defender action must have shape {(b, 2)}, got {u_d.shape}")
+        if u_a.shape != (b, 2):
+            raise ValueError(f"attacker action must have shape {(b, 2)}, got {u_a.shape}")
+        u = np.empty((2, b, 2))
+        u[0] = u_d
+        u[1] = u_a
+        # one test covers NaN, inf and norms > 1 of both commands (NaN fails "<=")
+        if b == 1:
+            x0, y0, x1, y1 = u.ravel().tolist()
+            if x0 * x0 + y0 * y0 <= 1.0 and x1 * x1 + y1 * y1 <= 1.0:
+                return u
+        elif (u * u).sum(2).max() <= 1.0:
+            return u
+        u[0] = validate_actions(u[0], b, "defender")
+        u[1] = validate_actions(u[1], b, "attacker")
+        return u
+
+    def _step_exact(self, p0: np.ndarray, q: np.ndarray) -> StepResult:
+        """The general step: wall sliding, swept event tests, arrivals."""
+        p = self.params
+        b = self.batch_size
+        live = ~self.done
+        if not self._all_live:
+            q[:, ~live] = p0[:, ~live]
+        xd0, xa0 = p0[0], p0[1]
+        # both players slide along the walls; the defender also along the outer arc
+        p1 = slide_in_sector(p0.reshape(2 * b, 2), q.reshape(2 * b, 2), p.phi).reshape(2, b, 2)
+        p1[0] = clamp_to_disc(p1[0], self._r_out)
+        xd1, xa1 = p1[0], p1[1]
+
+        # Swept events on the motion segments, solved together: capture (relative
+        # position enters the capture disc), breach (attacker enters the target
+        # disc; it is already inside the sector), evasion (attacker leaves the
+        # outer disc). The earliest wins; a tie goes to capture.
+        seg0 = np.empty((3, b, 2))
+        seg1 = np.empty((3, b, 2))
+        np.subtract(xa0, xd0, out=seg0[0])
+        np.subtract(xa1, xd1, out=seg1[0])
+        seg0[1:] = xa0
+        seg1[1:] = xa1
+        lam_c, lam_b, lam_e = _crossing(seg0, seg1, self._event_r2, self._event_sign)
+        lam = np.minimum(lam_b, lam_e)
+        hit = (lam_c <= 1.0) | (lam <= 1.0)
+        if not self._all_live:
+            hit &= live
+        self.pos = p1
+        self.steps += live
+        self.t_steps += live
+        event = np.zeros(b, dtype=np.int64)
+        event_point = np.zeros((b, 2))
+        terminated = np.zeros(b, dtype=bool)
+        if hit.any():
+            cap = hit & (lam_c <= lam)
+            event[cap] = Event.CAPTURE
+            event[hit & ~cap & (lam_b <= lam_e)] = Event.BREACH
+            event[hit & ~cap & (lam_e < lam_b)] = Event.EVASION
+            lam_ev = np.where(cap, lam_c, lam)[hit]
+            event_point[hit] = xa0[hit] + lam_ev[:, None] * (xa1[hit] - xa0[hit])
+        timeout = (event == 0) & (self.t_steps >= self._max_steps) & live
+        if timeout.any():
+            event[timeout] = Event.TIMEOUT
+            event_point[timeout] = xa1[timeout]
+        ended = event > 0
+        if ended.any():
+            idx = np.flatnonzero(ended)
+            self.counts[idx, event[idx]] += 1  # idx has no repeats
+            self.engagement[idx] += 1
+            fin = self.engagement[idx] >= p.num_attackers
+            go = idx[~fin]
+            if go.size:
+                self._spawn(go)
+            if fin.any():
+                last = idx[fin]
+                terminated[last] = True
+                self.done[last] = True
+                # the last attacker stays where its engagement ended (inside the bounds)
+                self.pos[1, last] = event_point[last]
+                self.t_steps[last] = 0
+                self._remaining[last] = 0.0
+                self._all_live = False
+        self._t_max = int(self.t_steps.max())
+        reward = (event == Event.CAPTURE).astype(np.float64)
+        return StepResult(
+            event=event, event_point=event_point, reward=reward, terminated=terminated
+        )
+
+    # ----------------------------------------------------------- observations
+    def sensed(self) -> np.ndarray:
+        """Whether each active attacker senses the defender (``|x_D - x_A| <= rho_a``)."""
+        d = self.pos[0] - self.pos[1]
+        return ((d * d).sum(1) <= self._rho_a2) & ~self.done
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(B, 7)`` float32 observations of the defender and of the attacker
+        (tables: ``DEFENDER_OBS_FIELDS``, ``ATTACKER_OBS_FIELDS``).
+
+        The attacker's defender entries are exactly zero unless the defender is
+        sensed, so nothing about an unsensed defender reaches the attacker. Values
+        lie in the spaces' bounds by construction (positions stay in ``R_E``).
+        """
+        out = np.empty((2, self.batch_size, OBS_DIM))
+        scaled = self.pos * self._obs_scale
+        d = self.pos[0] - self.pos[1]
+        seen = (d * d).sum(1) <= self._rho_a2
+        out[:, :, 0:2] = scaled  # own positions
+        out[0, :, 2:4] = scaled[1]
+        out[0, :, 4] = 1.0
+        if not self._all_live:
+            active = ~self.done
+            seen &= active
+            out[0, :, 2:4] *= active[:, None]
+            out[0, :, 4] = active
+        out[1, :, 2:4] = scaled[0] * seen[:, None]
+        out[1, :, 4] = seen
+        out[:, :, 5] = self.t_steps * self._t_scale
+        out[:, :, 6] = self._remaining
+        obs = out.astype(np.float32)
+        return obs[0], obs[1]
+
+    def observe_defender(self) -> np.ndarray:
+        """``(B, 7)`` float32 defender observations (see :meth:`observe`)."""
+        return self.observe()[0]
+
+    def observe_attacker(self) -> np.ndarray:
+        """``(B, 7)`` float32 attacker observations (see :meth:`observe`)."""
+        return self.observe()[1]
+
+    def state(self) -> np.ndarray:
+        """``(B, 8)`` float32 global state: both positions / R_out, attacker active,
+        sensed, time fraction, remaining fraction."""
+        out = np.empty((self.batch_size, 8))
+        out[:, 0:2] = self.pos[0] * self._obs_scale
+        out[:, 2:4] = self.pos[1] * (self._obs_scale * ~self.done)[:, None]
+        out[:, 4] = ~self.done
+        out[:, 5] = self.sensed()
+        out[:, 6] = self.t_steps * self._t_scale
+        out[:, 7] = self._remaining
+        return out.astype(np.float32)
+
+    def running_counts(self, i: int) -> dict[str, int]:
+        """Outcome counts and engagement index of game ``i`` (for ``infos``)."""
+        c = self.counts[i]
+        return {
+            "captures": int(c[Event.CAPTURE]),
+            "breaches": int(c[Event.BREACH]),
+            "evasions": int(c[Event.EVASION]),
+            "timeouts": int(c[Event.TIMEOUT]),
+            "engagement": int(self.engagement[i]),
+        }

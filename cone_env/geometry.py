@@ -1,0 +1,203 @@
+"""Batched plane geometry of the conical environment (paper Section II).
+
+Every function takes arrays with a leading batch axis (any leading shape works
+where noted) and is pure numpy. Points are ``(..., 2)`` arrays in world units.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from cone_env.params import GameParams
+
+__all__ = [
+    "angle",
+    "apollonius_circle",
+    "clamp_to_disc",
+    "first_circle_crossing",
+    "first_distance_crossing",
+    "in_environment",
+    "in_sector",
+    "in_target",
+    "project_to_environment",
+    "segment_circle_crossing",
+    "slide_in_sector",
+    "unit",
+    "wall_frames",
+]
+
+_EPS = 1e-12
+
+
+def unit(theta: np.ndarray | float) -> np.ndarray:
+    """``u(theta) = [cos theta, sin theta]`` with a trailing axis of 2."""
+    theta = np.asarray(theta, dtype=np.float64)
+    return np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+
+
+def angle(x: np.ndarray) -> np.ndarray:
+    """``angle x = atan2(x[1], x[0])`` (the paper's notation)."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.arctan2(x[..., 1], x[..., 0])
+
+
+def apollonius_circle(xa: np.ndarray, xd: np.ndarray, nu: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre ``alpha xa - beta xd`` and radius ``gamma |xa - xd|`` (eq. AC)."""
+    xa = np.asarray(xa, dtype=np.float64)
+    xd = np.asarray(xd, dtype=np.float64)
+    alpha = 1.0 / (1.0 - nu * nu)
+    gamma = nu * alpha
+    beta = nu * gamma
+    centre = alpha * xa - beta * xd
+    radius = gamma * np.linalg.norm(xa - xd, axis=-1)
+    return centre, radius
+
+
+@functools.lru_cache(maxsize=64)
+def wall_frames(phi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions ``w`` (2, 2) of the walls at ``+phi`` and ``-phi`` and their
+    inward normals ``n`` (2, 2): a point ``x`` is on the inner side of wall ``k``
+    iff ``n[k] . x >= 0``. Cached; the arrays are read-only."""
+    c, s = np.cos(phi), np.sin(phi)
+    w = np.array([[c, s], [c, -s]])
+    n = np.array([[s, -c], [s, c]])
+    w.flags.writeable = False
+    n.flags.writeable = False
+    return w, n
+
+
+def in_sector(x: np.ndarray, phi: float, tol: float = 1e-9) -> np.ndarray:
+    """``|angle x| <= phi`` (with the apex included), for convex and non-convex cones.
+
+    For ``phi <= pi/2`` the sector is the intersection of the two walls' inner
+    half-planes, for ``phi > pi/2`` their union; ``tol`` absorbs rounding of
+    points that slid onto a wall.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    _, n = wall_frames(phi)
+    side = x @ n.T  # (..., 2)
+    if phi <= np.pi / 2:
+        return np.min(side, axis=-1) >= -tol
+    return np.max(side, axis=-1) >= -tol
+
+
+def in_target(x: np.ndarray, params: GameParams, tol: float = 1e-9) -> np.ndarray:
+    """Membership of the target ``R_T = {|x| <= r0, |angle x| <= phi}``."""
+    x = np.asarray(x, dtype=np.float64)
+    return (np.linalg.norm(x, axis=-1) <= params.r0 + tol) & in_sector(x, params.phi, tol)
+
+
+def in_environment(x: np.ndarray, params: GameParams, tol: float = 1e-9) -> np.ndarray:
+    """Membership of the environment ``R_E = {|x| <= r0 + rho_t, |angle x| <= phi}``."""
+    x = np.asarray(x, dtype=np.float64)
+    return (np.linalg.norm(x, axis=-1) <= params.r_out + tol) & in_sector(x, params.phi, tol)
+
+
+def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
+    """End point of the move ``p -> q`` (both ``(B, 2)``, ``p`` in the sector) when
+    the side walls are impenetrable: motion into a wall slides along it.
+
+    For a straight wall, sliding (stop at the wall, keep the tangential part of
+    the rest of the move) equals projecting ``q`` onto the wall's line, which is
+    what we do for the wall ray the segment crosses first. The segment test also
+    catches a move that would tunnel through the thin forbidden wedge of a
+    non-convex cone. A final projection onto the nearer wall ray keeps every
+    result inside the sector (it matters only for moves through the apex).
+    """
+    w, n = wall_frames(phi)
+    sp = p @ n.T  # (B, 2) signed distances of p to the two wall lines
+    sq = q @ n.T
+    crossing = (sp >= 0.0) & (sq < 0.0)
+    if not crossing.any():
+        return q
+    q = q.copy()
+    denom = np.where(crossing, sp - sq, 1.0)
+    lam = np.where(crossing, sp / denom, np.inf)  # fraction of the move at the wall line
+    hit = p[:, None, :] + lam[..., None].clip(0.0, 1.0) * (q - p)[:, None, :]
+    s_hit = np.einsum("bkj,kj->bk", hit, w)
+    lam = np.where(s_hit >= -1e-12, lam, np.inf)  # only the rays, not their extensions
+    k = np.argmin(lam, axis=1)
+    rows = np.flatnonzero(np.isfinite(lam[np.arange(len(k)), k]))
+    if rows.size:
+        kk = k[rows]
+        s = np.maximum(np.einsum("bj,bj->b", q[rows], w[kk]), 0.0)
+        q[rows] = s[:, None] * w[kk]
+    outside = ~in_sector(q, phi, tol=0.0)
+    if outside.any():
+        q[outside] = _project_to_sector(q[outside], phi)
+    return q
+
+
+def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
+    """Nearest point of the wall rays (the sector's boundary) to points outside it."""
+    w, _ = wall_frames(phi)
+    s = np.maximum(x @ w.T, 0.0)  # (B, 2)
+    cand = s[..., None] * w  # (B, 2, 2)
+    d = np.linalg.norm(cand - x[:, None, :], axis=-1)
+    k = np.argmin(d, axis=1)
+    return cand[np.arange(len(k)), k]
+
+
+def project_to_environment(p: np.ndarray, q: np.ndarray, params: GameParams) -> np.ndarray:
+    """Defender motion ``p -> q`` kept in ``R_E``: slide along the walls, then along
+    the outer arc (radial projection, which is sliding for small steps)."""
+    return clamp_to_disc(slide_in_sector(p, q, params.phi), params.r_out)
+
+
+def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:
+    """Points of ``q`` (B, 2) beyond ``radius`` moved radially onto the circle."""
+    r2 = (q * q).sum(1)
+    far = r2 > radius * radius
+    if not far.any():
+        return q
+    q = q.copy()
+    q[far] *= (radius / np.sqrt(r2[far]))[:, None]
+    return q
+
+
+def segment_circle_crossing(
+    x0: np.ndarray, x1: np.ndarray, radius: np.ndarray | float, inward: np.ndarray | bool
+) -> np.ndarray:
+    """Earliest ``lam`` in [0, 1] at which the segment ``x0 + lam (x1 - x0)`` is inside
+    the disc of ``radius`` about the origin (``inward=True``) or outside it
+    (``inward=False``); ``inf`` if never. A start already there gives 0.
+
+    ``x0``, ``x1``: ``(..., 2)``; ``radius`` and ``inward`` broadcast against
+    ``x0[..., 0]``, so several tests on a batch run as one vectorised solve. Applied
+    to the players' relative position it is the swept capture test: players that
+    pass through each other within a step are caught.
+    """
+    sign = np.where(inward, 1.0, -1.0)
+    return _crossing(np.asarray(x0, float), np.asarray(x1, float), np.square(radius), sign)
+
+
+def _crossing(
+    x0: np.ndarray, x1: np.ndarray, r2: np.ndarray | float, sign: np.ndarray
+) -> np.ndarray:
+    """:func:`segment_circle_crossing` with squared radii and signs (+1 entering,
+    -1 leaving) precomputed, for the core's hot loop."""
+    e = x1 - x0
+    a = (e * e).sum(-1)
+    b = (x0 * e).sum(-1)
+    # f(lam) = |x0 + lam e|^2 - r^2 = a lam^2 + 2 b lam + f0; we want the first lam
+    # with sign * f(lam) <= 0: the smaller root when entering, the larger when leaving
+    f0 = (x0 * x0).sum(-1) - r2
+    disc = b * b - a * f0  # >= 0 iff the segment's line meets the circle
+    lam = (-b - sign * np.sqrt(np.maximum(disc, 0.0))) / np.maximum(a, _EPS)
+    root = (a > _EPS) & (disc >= 0.0) & (lam >= 0.0) & (lam <= 1.0)
+    return np.where(sign * f0 <= 0.0, 0.0, np.where(root, lam, np.inf))
+
+
+def first_distance_crossing(d0: np.ndarray, d1: np.ndarray, radius: float) -> np.ndarray:
+    """Earliest ``lam`` in [0, 1] with ``|d0 + lam (d1 - d0)| <= radius``, else ``inf``."""
+    return segment_circle_crossing(d0, d1, radius, True)
+
+
+def first_circle_crossing(
+    p0: np.ndarray, p1: np.ndarray, radius: float, inward: bool
+) -> np.ndarray:
+    """Earliest ``lam`` in [0, 1] where the segment ``p0 -> p1`` enters (``inward``) or
+    leaves the disc of ``radius`` about the origin; ``inf`` if it does not."""
+    return segment_circle_crossing(p0, p1, radius, inward)

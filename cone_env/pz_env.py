@@ -1,0 +1,293 @@
+"""PettingZoo environments (AEC and parallel) of the conical target-defense game.
+
+Both classes are thin glue over :class:`cone_env.core.BatchGame` with a batch of
+one; all rules live there.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils import AgentSelector, wrappers
+
+from cone_env.core import EVENT_NAMES, OBS_DIM, BatchGame, StepResult, obs_bounds
+from cone_env.params import GameParams
+
+__all__ = ["AGENTS", "ConeDefenseParallelEnv", "env", "parallel_env", "raw_env"]
+
+AGENTS = ("defender", "attacker")
+
+_DOC_TABLE = """
+    Agents: ``"defender"`` and ``"attacker"`` (the attacker team; one member is on
+    the field at a time, the next appears when an engagement ends).
+
+    Observation of each agent: ``Box(low, high, (7,), float32)``; positions are in
+    units of the outer radius ``R_out = r0 + rho_t``.
+
+    ===  ==========================================  ==========================================
+    idx  defender                                    attacker
+    ===  ==========================================  ==========================================
+    0-1  own position / R_out, in [-1, 1]            own position / R_out, in [-1, 1]
+    2-3  attacker position / R_out (0 if none)       defender position / R_out if sensed, else 0
+    4    1 if an attacker is active                  1 if the defender is sensed (|x_D-x_A|<=rho_a)
+    5    time in the engagement / max_engagement_time (both), in [0, 1)
+    6    attackers remaining, the active one included / num_attackers (both), in [0, 1]
+    ===  ==========================================  ==========================================
+
+    Action of each agent: ``Box(-1, 1, (2,), float32)``, a velocity command as a
+    fraction of the agent's maximum speed (1 for the defender, ``nu`` for the
+    attacker). A command of norm > 1 acts as its unit direction; NaN, inf or a wrong
+    shape raises ``ValueError``.
+
+    Reward (zero-sum, the paper's J): +1 to the defender and -1 to the attacker on
+    each capture, 0 otherwise. ``infos[agent]`` holds ``event`` (``None``,
+    ``"capture"``, ``"breach"``, ``"evasion"`` or ``"timeout"``) of this step, and the
+    running counts ``captures``, ``breaches``, ``evasions``, ``timeouts`` and
+    ``engagement`` (engagements completed). The episode terminates after
+    ``num_attackers`` engagements; ``max_cycles`` (if given) truncates it.
+
+    Arguments: ``params`` (a :class:`GameParams`) and/or any of its fields as
+    keywords (e.g. ``phi=0.5, num_attackers=20``), ``max_cycles`` (None: no
+    truncation), ``render_mode`` (``"human"`` or ``"rgb_array"``).
+"""
+
+
+def _make_params(params: GameParams | None, overrides: dict[str, Any]) -> GameParams:
+    base = params if params is not None else GameParams()
+    return base.replace(**overrides) if overrides else base
+
+
+class _ConeGame:
+    """State, spaces, infos and rendering shared by the AEC and parallel classes."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "cone_defense_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 30,
+        "is_parallelizable": True,
+    }
+
+    def _setup(
+        self,
+        params: GameParams | None,
+        max_cycles: int | None,
+        render_mode: str | None,
+        overrides: dict[str, Any],
+    ) -> None:
+        self.params = _make_params(params, overrides)
+        if max_cycles is not None and (
+            isinstance(max_cycles, bool)
+            or not isinstance(max_cycles, (int, np.integer))
+            or max_cycles < 1
+        ):
+            raise ValueError(f"max_cycles must be None or an integer >= 1, got {max_cycles!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            modes = self.metadata["render_modes"]
+            raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+        self.max_cycles = max_cycles
+        self.render_mode = render_mode
+        self.possible_agents = list(AGENTS)
+        low, high = obs_bounds()
+        self.observation_spaces = {
+            a: spaces.Box(low, high, (OBS_DIM,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {
+            a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents
+        }
+        self.state_space = spaces.Box(-1.0, 1.0, (8,), np.float32)
+        self.game = BatchGame(self.params, 1)
+        self._obs: dict[str, np.ndarray] = {}
+        self._renderer: Any = None
+        if render_mode is not None:
+            from cone_env.render import Renderer
+
+            self._renderer = Renderer(self.params, render_mode, self.metadata["render_fps"])
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    def state(self) -> np.ndarray:
+        """Global state (8,): both positions / R_out, attacker active, sensed,
+        time fraction, remaining fraction. For centralised critics; it reveals
+        the defender to whoever reads it."""
+        return self.game.state()[0]
+
+    def _reset_game(self, seed: int | None) -> None:
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+            raise ValueError(f"seed must be an integer or None, got {seed!r}")
+        self.game.reset(None if seed is None else int(seed))
+        self.cycles = 0
+        self._refresh_obs()
+        if self._renderer is not None:
+            self._renderer.reset(self.game)
+
+    def _refresh_obs(self) -> None:
+        obs_d, obs_a = self.game.observe()
+        self._obs = {"defender": obs_d[0], "attacker": obs_a[0]}
+
+    def _infos(self, result: StepResult | None) -> dict[str, dict[str, Any]]:
+        event = None if result is None else EVENT_NAMES[int(result.event[0])]
+        if event is not None or result is None:  # counts change only with an event
+            self._counts = self.game.running_counts(0)
+        info = {"event": event, **self._counts}
+        return {"defender": info, "attacker": dict(info)}
+
+    def _world_step(self, u_d: np.ndarray, u_a: np.ndarray) -> tuple[StepResult, bool, bool]:
+        """Advance the game; returns (result, terminated, truncated)."""
+        result = self.game.step(u_d.reshape(1, 2), u_a.reshape(1, 2))
+        self.cycles += 1
+        self._refresh_obs()
+        if self._renderer is not None:
+            self._renderer.record(self.game, result)
+        terminated = bool(result.terminated[0])
+        truncated = (
+            (not terminated) and self.max_cycles is not None and self.cycles >= self.max_cycles
+        )
+        if self.render_mode == "human":
+            self.render()
+        return result, terminated, truncated
+
+    @staticmethod
+    def _action(action: Any, agent: str) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"{agent} action must have shape (2,), got {a.shape}")
+        return a  # finiteness and norm are checked by the core
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            from gymnasium import logger
+
+            logger.warn("You are calling render() without specifying render_mode.")
+            return None
+        if self._renderer is None:  # closed earlier
+            from cone_env.render import Renderer
+
+            self._renderer = Renderer(self.params, self.render_mode, self.metadata["render_fps"])
+            self._renderer.reset(self.game)
+        return self._renderer.render(self.game)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class raw_env(_ConeGame, AECEnv):
+    __doc__ = (
+        "AEC environment of the conical target-defense game (paper Section II).\n"
+        + _DOC_TABLE
+        + """
+    AEC order: the defender acts, then the attacker; the world steps once both
+    have acted (simultaneous moves, as in PettingZoo's MPE). Rewards of a world
+    step are visible to both agents at their next turn.
+    """
+    )
+
+    def __init__(
+        self,
+        params: GameParams | None = None,
+        max_cycles: int | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        AECEnv.__init__(self)
+        self._setup(params, max_cycles, render_mode, overrides)
+        self.agents: list[str] = []
+        self._selector = AgentSelector(self.possible_agents)
+        self._pending = np.zeros((2, 2))
+
+    def observe(self, agent: str) -> np.ndarray:
+        return self._obs[agent].copy()
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
+        self._reset_game(seed)
+        self.agents = self.possible_agents[:]
+        self.rewards = dict.fromkeys(self.agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
+        self.terminations = dict.fromkeys(self.agents, False)
+        self.truncations = dict.fromkeys(self.agents, False)
+        self.infos = self._infos(None)
+        self._selector.reinit(self.agents)
+        self.agent_selection = self._selector.next()
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            return
+        self._pending[AGENTS.index(agent)] = self._action(action, agent)
+        if self._selector.is_last():
+            result, term, trunc = self._world_step(self._pending[0], self._pending[1])
+            r = float(result.reward[0])
+            self.rewards = {"defender": r, "attacker": -r}
+            self.terminations = dict.fromkeys(self.agents, term)
+            self.truncations = dict.fromkeys(self.agents, trunc)
+            self.infos = self._infos(result)
+        else:
+            self._clear_rewards()
+        self._cumulative_rewards[agent] = 0.0
+        self.agent_selection = self._selector.next()
+        self._accumulate_rewards()
+
+
+class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
+    __doc__ = "Parallel environment of the conical target-defense game.\n" + _DOC_TABLE
+
+    def __init__(
+        self,
+        params: GameParams | None = None,
+        max_cycles: int | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        self._setup(params, max_cycles, render_mode, overrides)
+        self.agents = []
+
+    def reset(
+        self, seed: int | None = None, options: dict | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        self._reset_game(seed)
+        self.agents = self.possible_agents[:]
+        return {a: self._obs[a].copy() for a in self.agents}, self._infos(None)
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions missing for agents {missing}")
+        u_d = self._action(actions["defender"], "defender")
+        u_a = self._action(actions["attacker"], "attacker")
+        result, term, trunc = self._world_step(u_d, u_a)
+        r = float(result.reward[0])
+        obs = {a: self._obs[a].copy() for a in self.agents}
+        rewards = {"defender": r, "attacker": -r}
+        terms = dict.fromkeys(self.agents, term)
+        truncs = dict.fromkeys(self.agents, trunc)
+        infos = self._infos(result)
+        if term or trunc:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """The AEC env with PettingZoo's order-enforcing wrapper.
+
+    PettingZoo's ``ClipOutOfBoundsWrapper`` is left out on purpose: clipping each
+    component would turn a too-long command ``[3, 0.5]`` into ``[1, 0.5]`` and
+    change its direction, while the game defines such a command to act as its
+    unit direction.
+    """
+    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+
+
+def parallel_env(**kwargs: Any) -> ConeDefenseParallelEnv:
+    """The parallel env (the same game; see :class:`raw_env` for the tables)."""
+    return ConeDefenseParallelEnv(**kwargs)
