@@ -5,10 +5,13 @@ PettingZoo module convention: ``cone_env.env()`` (AEC, wrapped),
 """
 
 from cone_env.core import BatchGame, Event
+from cone_env.gym_env import register_envs
 from cone_env.params import PAPER_PARAMS, Assumptions, GameParams
 from cone_env.pz_env import ConeDefenseParallelEnv, env, parallel_env, raw_env
 
 __version__ = "0.1.0"
+
+register_envs()
 
 __all__ = [
     "PAPER_PARAMS",

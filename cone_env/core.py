@@ -93,6 +93,11 @@ def trial_seeds(seed: int, n: int) -> list[int]:
     return [int(c.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1)) for c in children]
 
 
+_UNIT2 = 1.0 + 1e-12
+"""Squared norm up to which a command counts as unit: policies that return unit
+vectors get norms of 1 +- a few ulps, which need no rescaling."""
+
+
 def validate_actions(u: np.ndarray, batch: int, who: str) -> np.ndarray:
     """Check a ``(batch, 2)`` velocity command and scale rows of norm > 1 to norm 1."""
     u = np.asarray(u, dtype=np.float64)
@@ -108,7 +113,7 @@ def validate_actions(u: np.ndarray, batch: int, who: str) -> np.ndarray:
         u = u.copy()
         v = u[big] / m[big, None]
         n = np.sqrt((v * v).sum(1))
-        w = n * m[big] > 1.0
+        w = (n * m[big]) ** 2 > _UNIT2
         u[np.flatnonzero(big)[w]] = v[w] / n[w, None]
     return u
 
@@ -163,6 +168,9 @@ class BatchGame:
         """Outcome counts per game, indexed by ``Event`` code (column 0 unused)."""
         self.done = np.ones(b, dtype=bool)
         self.started = False
+        self.fast_path = True
+        """Skip the exact event tests on steps proven quiet. Results are
+        bit-identical either way; ``False`` exists so tests can check that."""
         self.rngs: list[np.random.Generator | None] = [None] * b
         # constants of the step, cached because at small batch sizes the per-call
         # overhead of numpy, not arithmetic, is the cost
@@ -260,7 +268,7 @@ class BatchGame:
         # Fast path. Most steps of most games touch no boundary and can end in no
         # event; four reductions prove it for the whole batch, and then the exact
         # path would return q unchanged.
-        if self._all_live and self._t_max + 1 < self._max_steps:
+        if self.fast_path and self._all_live and self._t_max + 1 < self._max_steps:
             r2 = (q * q).sum(2)
             rel = q[1] - q[0]
             if (
@@ -293,9 +301,9 @@ class BatchGame:
         # one test covers NaN, inf and norms > 1 of both commands (NaN fails "<=")
         if b == 1:
             x0, y0, x1, y1 = u.ravel().tolist()
-            if x0 * x0 + y0 * y0 <= 1.0 and x1 * x1 + y1 * y1 <= 1.0:
+            if x0 * x0 + y0 * y0 <= _UNIT2 and x1 * x1 + y1 * y1 <= _UNIT2:
                 return u
-        elif (u * u).sum(2).max() <= 1.0:
+        elif (u * u).sum(2).max() <= _UNIT2:
             return u
         u[0] = validate_actions(u[0], b, "defender")
         u[1] = validate_actions(u[1], b, "attacker")

@@ -1,0 +1,19 @@
+"""Baseline policies and the loader for SB3-trained challengers."""
+
+from baselines.simple import (
+    CenterDefender,
+    PureEvaderAttacker,
+    PurePursuitDefender,
+    RadialAttacker,
+    RandomPolicy,
+    unit_or_zero,
+)
+
+__all__ = [
+    "CenterDefender",
+    "PureEvaderAttacker",
+    "PurePursuitDefender",
+    "RadialAttacker",
+    "RandomPolicy",
+    "unit_or_zero",
+]

@@ -1,0 +1,212 @@
+"""Batched evaluation: a defender policy against an attacker policy, all trials at once.
+
+Every trial is one episode of ``attackers`` engagements; the T trials are the T
+games of one :class:`BatchGame`, stepped together. Trial ``i`` of a run seeded
+with ``seed`` plays exactly the episode of a single game reset with
+``trial_seeds(seed, T)[i]`` and policies reset with the matching row seeds.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cone_env import __version__
+from cone_env.core import BatchGame, Event, trial_seeds
+from cone_env.params import GameParams
+from cone_env.policy import Policy, make_policy, policy_seeds
+
+__all__ = ["EvalResult", "evaluate", "mean_ci95", "t_quantile_975"]
+
+# two-sided 95% Student-t quantiles for small samples; larger ones use a
+# Cornish-Fisher expansion around the normal quantile (error < 1e-4 for df >= 10)
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262)
+
+
+def t_quantile_975(df: int) -> float:
+    """0.975 quantile of Student's t with ``df`` degrees of freedom."""
+    if df < 1:
+        raise ValueError(f"df must be >= 1, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = 1.959963984540054
+    return (
+        z
+        + (z**3 + z) / (4 * df)
+        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
+    )
+
+
+def mean_ci95(x: np.ndarray) -> tuple[float, tuple[float, float]]:
+    """Mean and Student-t 95% confidence interval of the mean of ``x``."""
+    x = np.asarray(x, dtype=np.float64)
+    m = float(x.mean())
+    if len(x) < 2:
+        return m, (m, m)
+    half = t_quantile_975(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
+    return m, (m - half, m + half)
+
+
+@dataclass
+class EvalResult:
+    """Outcome of :func:`evaluate`. ``to_dict`` gives the JSON of ``cone-eval run``."""
+
+    defender: str
+    attacker: str
+    params: GameParams
+    seed: int | None
+    seeds: list[int]
+    outcomes: np.ndarray
+    """(T, N) ``Event`` code of each engagement."""
+    event_points: np.ndarray
+    """(T, N, 2) attacker position at each engagement's end."""
+    env_steps: int
+    """Steps simulated, summed over trials."""
+    wall_s: float
+    policy_logs: dict[str, Any] = field(default_factory=dict)
+    """Per-role logs of policies that keep one (e.g. the analytic defender's plans)."""
+
+    @property
+    def trials(self) -> int:
+        return self.outcomes.shape[0]
+
+    @property
+    def attackers(self) -> int:
+        return self.outcomes.shape[1]
+
+    @property
+    def curve(self) -> np.ndarray:
+        """(T, N) capture percentage after each arrival."""
+        caught = np.cumsum(self.outcomes == Event.CAPTURE, axis=1)
+        return 100.0 * caught / np.arange(1, self.attackers + 1)
+
+    @property
+    def per_trial_capture_pct(self) -> np.ndarray:
+        return 100.0 * (self.outcomes == Event.CAPTURE).mean(axis=1)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        o = self.outcomes
+        return {
+            "captures": int((o == Event.CAPTURE).sum()),
+            "breaches": int((o == Event.BREACH).sum()),
+            "evasions": int((o == Event.EVASION).sum()),
+            "timeouts": int((o == Event.TIMEOUT).sum()),
+        }
+
+    def summary(self) -> tuple[float, tuple[float, float]]:
+        return mean_ci95(self.per_trial_capture_pct)
+
+    def to_dict(self) -> dict[str, Any]:
+        mean, ci = self.summary()
+        c = self.counts
+        return {
+            "defender": self.defender,
+            "attacker": self.attacker,
+            "capture_pct_mean": mean,
+            "capture_pct_ci95": [ci[0], ci[1]],
+            "captures": c["captures"],
+            "breaches": c["breaches"],
+            "evasions": c["evasions"],
+            "timeouts": c["timeouts"],
+            "per_trial_capture_pct": self.per_trial_capture_pct.tolist(),
+            "curve_mean": self.curve.mean(axis=0).tolist(),
+            "params": self.params.to_dict(),
+            "seed": self.seed,
+            "trials": self.trials,
+            "attackers": self.attackers,
+            "env_steps": self.env_steps,
+            "wall_s": self.wall_s,
+            "env_steps_per_s": self.env_steps / self.wall_s if self.wall_s > 0 else None,
+            "version": __version__,
+        }
+
+
+def _progress(total: int, enabled: bool | None, desc: str) -> Any:
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="engagement", disable=not enabled, leave=False)
+
+
+def evaluate(
+    defender: str | Policy,
+    attacker: str | Policy,
+    params: GameParams | None = None,
+    *,
+    trials: int = 100,
+    attackers: int | None = None,
+    seed: int | None = 0,
+    seeds: Sequence[int] | None = None,
+    progress: bool | None = False,
+) -> EvalResult:
+    """Play ``trials`` episodes of ``attackers`` engagements, all stepped together.
+
+    ``defender``/``attacker``: policy names, SB3 model paths or :class:`Policy`
+    objects. ``seeds`` (one per trial) overrides ``seed``. ``progress``: a tqdm
+    bar (None: only on a terminal).
+    """
+    params = params if params is not None else GameParams()
+    if attackers is not None:
+        params = params.replace(num_attackers=attackers)
+    if seeds is None:
+        if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+            raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        seeds = trial_seeds(seed, int(trials))
+    else:
+        seeds = [int(s) for s in seeds]
+        if not seeds:
+            raise ValueError("seeds must not be empty")
+        seed = None
+    t_n = len(seeds)
+    pol_d = make_policy(defender, "defender", params)
+    pol_a = make_policy(attacker, "attacker", params)
+    pol_d.reset(t_n, policy_seeds(seeds, "defender"))
+    pol_a.reset(t_n, policy_seeds(seeds, "attacker"))
+
+    game = BatchGame(params, t_n)
+    game.reset(seeds)
+    n = params.num_attackers
+    outcomes = np.zeros((t_n, n), dtype=np.int8)
+    points = np.zeros((t_n, n, 2))
+    rows = np.arange(t_n)
+    t0 = time.perf_counter()
+    with _progress(t_n * n, progress, f"{pol_d.name} vs {pol_a.name}") as bar:
+        while not game.done.all():
+            obs_d, obs_a = game.observe()
+            res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
+            ended = res.event > 0
+            if ended.any():
+                r = rows[ended]
+                k = game.engagement[r] - 1
+                outcomes[r, k] = res.event[r]
+                points[r, k] = res.event_point[r]
+                bar.update(len(r))
+    wall = time.perf_counter() - t0
+    logs = {
+        role: pol.engagement_log()
+        for role, pol in (("defender", pol_d), ("attacker", pol_a))
+        if hasattr(pol, "engagement_log")
+    }
+    return EvalResult(
+        defender=defender if isinstance(defender, str) else pol_d.name,
+        attacker=attacker if isinstance(attacker, str) else pol_a.name,
+        params=params,
+        seed=seed,
+        seeds=list(seeds),
+        outcomes=outcomes,
+        event_points=points,
+        env_steps=int(game.steps.sum()),
+        wall_s=wall,
+        policy_logs=logs,
+    )

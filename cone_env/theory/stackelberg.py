@@ -1,0 +1,361 @@
+"""The defender's Stackelberg choice of the engagement (eq. stackelberg2 over the simplified
+capturable set, eq. stackelberg over the full one)."""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cone_env.params import GameParams
+from cone_env.theory._util import (
+    GeometryKey,
+    as_array,
+    as_points,
+    check_choice,
+    geometry_key,
+    hypot2,
+    length_tol,
+    params_from_key,
+    rot,
+    uniform_interp,
+)
+from cone_env.theory.capture import capture_point, capture_table, capture_table_lookup
+from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact
+from cone_env.theory.reach import ENGAGEMENTS, _tangent_param
+
+__all__ = ["TIE_TOL", "StackelbergResult", "stackelberg_full", "stackelberg_simplified"]
+
+TIE_TOL = 1e-9
+"""Values within this of the best are ties (broken toward the earliest tau); it absorbs the
+table's interpolation error on the plateau where min P over the AC is exactly constant."""
+
+
+@dataclass(frozen=True)
+class StackelbergResult:
+    """The chosen engagement per arrival. Where ``capturable`` is False the engagement fields
+    are 0 (``x_eng = ac_centre = x_d0``) and ``capture_point`` is the origin (the defender
+    returns to the centre)."""
+
+    capturable: np.ndarray
+    """(B,) bool: some candidate is in S_engage and reachable."""
+    tau: np.ndarray
+    """(B,) engagement time."""
+    theta: np.ndarray
+    """(B,) relative engagement angle (theta_eng - theta_a0)."""
+    x_eng: np.ndarray
+    """(B, 2) defender's engagement point."""
+    ac_centre: np.ndarray
+    """(B, 2) AC centre at the engagement (radius gamma rho_a)."""
+    value: np.ndarray
+    """(B,) min P over the AC ∩ R_E (the max-min value)."""
+    capture_point: np.ndarray
+    """(B, 2) the attacker's best response (eq. capture_point)."""
+    forced: np.ndarray
+    """(B,) bool: no candidate was reachable, the least-infeasible one was taken (``force``)."""
+
+
+@dataclass(frozen=True)
+class _TangentCandidates:
+    tau: np.ndarray  # (n,)
+    theta: np.ndarray  # (n,) >= 0
+    r_eng: np.ndarray  # (n,)
+    phi_eng: np.ndarray  # (n,) >= 0 (angle of the engagement point for +theta)
+    psi_rel: np.ndarray  # (n,) angle of x_C for +theta (<= 0)
+    escape_ok: bool  # the escape condition holds on the whole tangent set
+
+
+@functools.lru_cache(maxsize=64)
+def _tangent_candidates(key: GeometryKey, n: int) -> _TangentCandidates:
+    params = params_from_key(key)
+    t = np.linspace(0.0, 1.0, n)
+    tau, theta = _tangent_param(params, t)
+    a = params.r_out - params.nu * tau
+    br = params.beta * params.rho_a
+    x = a + params.rho_a * np.cos(theta)
+    y = params.rho_a * np.sin(theta)
+    psi_rel = np.arctan2(-br * np.sin(theta), a - br * np.cos(theta))
+    # tangent AC: max |x| over AC <= |x_C| + r_C = r0 + 2 gamma rho_a (Remark capturecone)
+    escape_ok = params.capture_cone_radius <= params.r_out + length_tol(params)
+    return _TangentCandidates(tau, theta, np.hypot(x, y), np.arctan2(y, x), psi_rel, escape_ok)
+
+
+def _canonical(xd0: np.ndarray, theta_a0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mirror so that theta_a0 >= 0 (and x_d0 upper when theta_a0 == 0): exact mirror symmetry."""
+    flip = (theta_a0 < 0.0) | ((theta_a0 == 0.0) & (xd0[:, 1] < 0.0))
+    xd = np.where(flip[:, None], xd0 * np.array([1.0, -1.0]), xd0)
+    return xd, np.where(flip, -theta_a0, theta_a0), flip
+
+
+def _check_inputs(params: GameParams, xd0: np.ndarray, theta_a0: np.ndarray):
+    xd0 = as_points("xd0", xd0)
+    theta_a0 = as_array("theta_a0", theta_a0)
+    if xd0.ndim != 2 or theta_a0.ndim != 1 or xd0.shape[0] != theta_a0.shape[0]:
+        raise ValueError(f"xd0 must be (B, 2) and theta_a0 (B,), got {xd0.shape}, {theta_a0.shape}")
+    if (np.abs(theta_a0) > params.phi + 1e-9).any():
+        raise ValueError("theta_a0 must lie in [-phi, phi]")
+    return xd0, theta_a0
+
+
+def _reach_deficit(
+    params: GameParams,
+    r: np.ndarray,
+    th_d: np.ndarray,
+    theta_a0: np.ndarray,
+    r_eng: np.ndarray,
+    ang_eng: np.ndarray,
+    tau: np.ndarray,
+    nonconvex: str,
+) -> np.ndarray:
+    """Path length from x_d0 to the engagement point minus tau (<= 0: reachable)."""
+    d_line = np.sqrt(
+        np.maximum(r * r + r_eng * r_eng - 2.0 * r * r_eng * np.cos(th_d - ang_eng), 0.0)
+    )
+    if params.phi <= math.pi / 2:
+        return d_line - tau
+    d_centre = r + r_eng
+    if nonconvex == "geodesic":
+        far = np.abs(th_d - ang_eng) > math.pi
+    else:
+        far = np.abs(th_d - theta_a0) > math.pi
+    if nonconvex == "cap":
+        return np.where(far, np.inf, d_line - tau)
+    return np.where(far, d_centre, d_line) - tau
+
+
+def stackelberg_simplified(
+    params: GameParams,
+    xd0: np.ndarray,
+    theta_a0: np.ndarray,
+    *,
+    engagement: str = "tangent",
+    lemma3: str = "exact",
+    nonconvex: str = "paper",
+    n_candidates: int = 256,
+    refine: bool = True,
+    force: bool = False,
+    unsensed: bool = False,
+) -> StackelbergResult:
+    """Defender's max-min engagement over the simplified capturable set (eq. stackelberg2).
+
+    Candidates: ``n_candidates`` tangent angles ``theta`` in [theta_lo, pi] (a grid of tau
+    over [max(tau1*, 0), tau2*], denser where theta_tan changes fast) times the two signs;
+    kept when in S_engage, with the engagement point in the cone and reachable
+    (straight line; through the centre per ``nonconvex``). Value = min P over the AC (from
+    the tangent-AC table); max value wins, ties (:data:`TIE_TOL`) to the earliest tau, then to the
+    defender's side. ``refine`` recomputes the chosen capture point exactly instead of
+    rotating the table's nearest entry. ``engagement``/``lemma3``/``nonconvex`` choose P.
+    ``unsensed`` also requires the straight constant-speed approach to stay outside the
+    attacker's sensing disc until tau (see :func:`approach_unsensed`; Lemma 2 assumes it,
+    but it fails for engagement points behind the attacker).
+    """
+    check_choice("engagement", engagement, ENGAGEMENTS)
+    xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
+    B = xd0.shape[0]
+    xd, ta, flip = _canonical(xd0, theta_a0)
+    cand = _tangent_candidates(geometry_key(params), int(n_candidates))
+    table = capture_table(params, engagement, lemma3, nonconvex)
+    tol = length_tol(params)
+    r = hypot2(xd)[:, None, None]
+    th_d = np.arctan2(xd[:, 1], xd[:, 0])[:, None, None]
+    # sign axis: index 0 = the defender's side of the attacker
+    side = np.where(th_d[:, 0, 0] - ta >= 0.0, 1.0, -1.0)
+    sgn = np.stack((side, -side), axis=-1)[:, None, :]  # (B, 1, 2)
+    ta3 = ta[:, None, None]
+    ang_eng = ta3 + sgn * cand.phi_eng[None, :, None]  # (B, n, 2)
+    r_eng = cand.r_eng[None, :, None]
+    tau = cand.tau[None, :, None]
+    deficit = _reach_deficit(params, r, th_d, ta3, r_eng, ang_eng, tau, nonconvex)
+    in_cone = np.abs(ang_eng) <= params.phi + 1e-12
+    psi = ta3 + sgn * cand.psi_rel[None, :, None]
+    abs_psi = np.abs(psi)
+    value = uniform_interp(abs_psi, 0.0, table.psi[1] - table.psi[0], table.value)
+    ok = in_cone & (abs_psi <= table.psi_max)
+    if not cand.escape_ok:
+        ok = ok & _tangent_escape_exact(params, cand, ta3, sgn)
+    if unsensed:
+        ok = ok & _approach_unsensed_grid(params, xd, ta3, sgn, cand, r_eng, ang_eng, tau)
+    feasible = ok & (deficit <= tol)
+    capturable = feasible.reshape(B, -1).any(axis=1)
+    v = np.where(feasible, value, -np.inf).reshape(B, -1)
+    forced = np.zeros(B, dtype=bool)
+    if force:
+        need = ~capturable & ok.reshape(B, -1).any(axis=1)
+        if need.any():
+            d = np.where(ok, deficit, np.inf).reshape(B, -1)[need]
+            dmin = d.min(axis=1, keepdims=True)
+            vn = np.where(d <= dmin + tol, value.reshape(B, -1)[need], -np.inf)
+            v[need] = vn
+            forced = need
+    best = v.max(axis=1, keepdims=True)
+    pick = np.argmax(v >= best - TIE_TOL, axis=1)
+    k, s = np.divmod(pick, 2)
+    rows = np.arange(B)
+    chosen = capturable | forced
+    sg = sgn[rows, 0, s]
+    th = sg * cand.theta[k]
+    tau_c = cand.tau[k]
+    a = params.r_out - params.nu * tau_c
+    xa = a[:, None] * np.stack((np.cos(ta), np.sin(ta)), axis=-1)
+    e = np.stack((np.cos(ta + th), np.sin(ta + th)), axis=-1)
+    x_eng = xa + params.rho_a * e
+    xc = xa - params.beta * params.rho_a * e
+    val = value[rows, k, s]
+    if refine:
+        cp, val_exact = capture_point(
+            params, xc, params.ac_radius, engagement=engagement, lemma3=lemma3, nonconvex=nonconvex
+        )
+        val = np.where(np.isfinite(val_exact), val_exact, val)
+    else:
+        _, cp = capture_table_lookup(table, psi[rows, k, s], params.phi)
+    z = np.zeros(B)
+    th = np.where(chosen, th, 0.0)
+    tau_c = np.where(chosen, tau_c, 0.0)
+    x_eng = np.where(chosen[:, None], x_eng, xd)
+    xc = np.where(chosen[:, None], xc, xd)
+    val = np.where(chosen, val, z)
+    cp = np.where(chosen[:, None], cp, 0.0)
+    mirror = np.array([1.0, -1.0])
+    fl = flip[:, None]
+    return StackelbergResult(
+        capturable=capturable,
+        tau=tau_c,
+        theta=np.where(flip, -th, th),
+        x_eng=np.where(fl, x_eng * mirror, x_eng),
+        ac_centre=np.where(fl, xc * mirror, xc),
+        value=val,
+        capture_point=np.where(fl, cp * mirror, cp),
+        forced=forced,
+    )
+
+
+def _approach_unsensed_grid(params, xd, ta3, sgn, cand, r_eng, ang_eng, tau):
+    """Vectorised :func:`approach_unsensed` over the (B, n, 2) candidate grid."""
+    ux, uy = np.cos(ta3), np.sin(ta3)
+    th = ta3 + sgn * cand.theta[None, :, None]
+    dx, dy = params.rho_a * np.cos(th), params.rho_a * np.sin(th)
+    ex, ey = r_eng * np.cos(ang_eng), r_eng * np.sin(ang_eng)
+    vx = (ex - xd[:, 0, None, None]) / tau + params.nu * ux
+    vy = (ey - xd[:, 1, None, None]) / tau + params.nu * uy
+    start = np.hypot(xd[:, 0] - params.r_out * ux[:, 0, 0], xd[:, 1] - params.r_out * uy[:, 0, 0])
+    tol = length_tol(params)
+    return (dx * vx + dy * vy <= tol) & (start >= params.rho_a - tol)[:, None, None]
+
+
+def _tangent_escape_exact(params, cand, ta3, sgn):
+    """Exact escape test of every tangent candidate (only needed when rho_t < 2 gamma rho_a)."""
+    a = params.r_out - params.nu * cand.tau[None, :, None]
+    th = ta3 + sgn * cand.theta[None, :, None]
+    xa = a[..., None] * np.stack((np.cos(ta3), np.sin(ta3)), axis=-1)
+    xc = xa - params.beta * params.rho_a * np.stack((np.cos(th), np.sin(th)), axis=-1)
+    return escape_margin_exact(params, xc, params.ac_radius) >= -length_tol(params)
+
+
+def stackelberg_full(
+    params: GameParams,
+    xd0: np.ndarray,
+    theta_a0: np.ndarray,
+    *,
+    engagement: str = "tangent",
+    lemma3: str = "exact",
+    nonconvex: str = "paper",
+    n_tau: int = 48,
+    n_theta: int = 48,
+    n_boundary: int = 64,
+    n_tangent: int = 256,
+) -> StackelbergResult:
+    """Defender's max-min engagement over the full capturable set (eq. stackelberg): a
+    (tau, theta) grid over (0, rho_t / nu) x (-pi, pi] plus the ``n_tangent`` tangent
+    candidates of eq. stackelberg2 (so the result is never worse), kept where in S_engage (exact
+    predicates), the engagement point is in the cone and reachable; each candidate's value is
+    min P over its AC by the batched capture-point routine. Slow by design (the paper calls it
+    intractable in real time)."""
+    xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
+    B = xd0.shape[0]
+    xd, ta, flip = _canonical(xd0, theta_a0)
+    tol = length_tol(params)
+    t_hi = params.rho_t / params.nu
+    tau_g = (np.arange(n_tau) + 0.5) * t_hi / n_tau
+    th_g = (np.arange(n_theta) + 0.5) * 2.0 * np.pi / n_theta - np.pi
+    TAU, TH = (g.ravel() for g in np.meshgrid(tau_g, th_g, indexing="ij"))
+    # the tangent candidates too, so the full search is never worse than eq. stackelberg2
+    cand = _tangent_candidates(geometry_key(params), int(n_tangent))
+    TAU = np.concatenate((TAU, cand.tau, cand.tau))
+    TH = np.concatenate((TH, cand.theta, -cand.theta))
+    order = np.argsort(TAU, kind="stable")
+    TAU, TH = TAU[order], TH[order]
+    a = params.r_out - params.nu * TAU
+    rel_e = np.stack((np.cos(TH), np.sin(TH)), axis=-1)
+    rel_xa = np.stack((a, np.zeros_like(a)), axis=-1)
+    x_eng_rel = rel_xa + params.rho_a * rel_e
+    xc_rel = rel_xa - params.beta * params.rho_a * rel_e
+    r_eng = hypot2(x_eng_rel)
+    ang_rel = np.arctan2(x_eng_rel[:, 1], x_eng_rel[:, 0])
+    out = {k: [] for k in ("cap", "tau", "theta", "xe", "xc", "val", "cp")}
+    for b in range(B):
+        xc = rot(xc_rel, ta[b])
+        x_eng = rot(x_eng_rel, ta[b])
+        rad = params.ac_radius
+        ok = (guard_margin_exact(params, xc, rad) >= -tol) & (
+            escape_margin_exact(params, xc, rad) >= -tol
+        )
+        ok &= np.abs(ang_rel + ta[b]) <= params.phi + 1e-12
+        rb = float(hypot2(xd[b]))
+        thd = float(np.arctan2(xd[b, 1], xd[b, 0]))
+        deficit = _reach_deficit(
+            params,
+            np.float64(rb),
+            np.float64(thd),
+            np.float64(ta[b]),
+            r_eng,
+            ang_rel + ta[b],
+            TAU,
+            nonconvex,
+        )
+        ok &= deficit <= tol
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            out["cap"].append(False)
+            for k, v in (("tau", 0.0), ("theta", 0.0), ("val", 0.0)):
+                out[k].append(v)
+            out["xe"].append(xd[b])
+            out["xc"].append(xd[b])
+            out["cp"].append(np.zeros(2))
+            continue
+        cp, val = capture_point(
+            params,
+            xc[idx],
+            rad,
+            engagement=engagement,
+            lemma3=lemma3,
+            nonconvex=nonconvex,
+            n_boundary=n_boundary,
+            n_rings=2,
+            refine=3,
+        )
+        best = np.max(val)
+        j = int(np.argmax(val >= best - TIE_TOL))  # idx is tau-major: earliest tau wins ties
+        i = idx[j]
+        out["cap"].append(True)
+        out["tau"].append(TAU[i])
+        out["theta"].append(TH[i])
+        out["xe"].append(x_eng[i])
+        out["xc"].append(xc[i])
+        out["val"].append(val[j])
+        out["cp"].append(cp[j])
+    mirror = np.array([1.0, -1.0])
+    fl = flip[:, None]
+    th = np.array(out["theta"], dtype=np.float64)
+    xe, xcc, cpp = (np.array(out[k], dtype=np.float64).reshape(B, 2) for k in ("xe", "xc", "cp"))
+    return StackelbergResult(
+        capturable=np.array(out["cap"], dtype=bool),
+        tau=np.array(out["tau"], dtype=np.float64),
+        theta=np.where(flip, -th, th),
+        x_eng=np.where(fl, xe * mirror, xe),
+        ac_centre=np.where(fl, xcc * mirror, xcc),
+        value=np.array(out["val"], dtype=np.float64),
+        capture_point=np.where(fl, cpp * mirror, cpp),
+        forced=np.zeros(B, dtype=bool),
+    )
