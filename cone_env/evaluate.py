@@ -22,7 +22,7 @@ from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.params import GameParams
 from cone_env.policy import Policy, make_policy, policy_seeds
 
-__all__ = ["EvalResult", "evaluate", "mean_ci95", "t_quantile_975"]
+__all__ = ["EvalResult", "diagnostics", "evaluate", "mean_ci95", "t_quantile_975"]
 
 # two-sided 95% Student-t quantiles for small samples; larger ones use a
 # Cornish-Fisher expansion around the normal quantile (error < 1e-4 for df >= 10)
@@ -210,3 +210,74 @@ def evaluate(
         wall_s=wall,
         policy_logs=logs,
     )
+
+
+def diagnostics(result: EvalResult) -> dict[str, Any]:
+    """What only full dynamics shows, for a run whose defender keeps an engagement log
+    (the analytic defender):
+
+    * ``sensed_before_plan``: share of planned captures in which the attacker sensed
+      the defender before the planned engagement (Lemma 2, lemma:sufficiency, says
+      never);
+    * ``planned_capture_not_captured``: share of planned captures that ended
+      otherwise, with the outcomes;
+    * ``capture_offset_from_planned_ac``: signed distance of each capture point from
+      the Apollonius circle the pursuit was built on (negative: inside);
+    * ``not_at_centre_after_restart``: share of arrivals following an engagement
+      without capture at which the defender was more than one step from the centre
+      (Algorithm 1 puts it there at once).
+    """
+    log = result.policy_logs.get("defender")
+    if log is None:
+        raise ValueError("diagnostics need a defender that keeps an engagement log (analytic)")
+    o = result.outcomes
+    planned = log["capturable"]
+    captured = o == Event.CAPTURE
+    n_planned = int(planned.sum())
+    failed = planned & ~captured
+    cap_planned = planned & captured
+    c = log["ac_centre"][cap_planned]
+    r = log["ac_radius"][cap_planned]
+    offset = np.sqrt(((result.event_points[cap_planned] - c) ** 2).sum(-1)) - r
+    after = np.zeros_like(captured)
+    after[:, 1:] = ~captured[:, :-1]  # the previous engagement ended without capture
+    dist0 = np.sqrt((log["xd0"] ** 2).sum(-1))
+    step = result.params.dt
+    away = after & (dist0 > step)
+
+    def share(num: np.ndarray | int, den: int) -> float | None:
+        return float(np.sum(num)) / den if den else None
+
+    out: dict[str, Any] = {
+        "planned_captures": n_planned,
+        "planned_capture_share": share(planned, planned.size),
+        "sensed_before_plan": share(log["sensed_early"] & planned, n_planned),
+        "planned_capture_not_captured": share(failed, n_planned),
+        "planned_capture_outcomes": {
+            "breach": int((failed & (o == Event.BREACH)).sum()),
+            "evasion": int((failed & (o == Event.EVASION)).sum()),
+            "timeout": int((failed & (o == Event.TIMEOUT)).sum()),
+        },
+        "unplanned_captures": int((~planned & captured).sum()),
+        "capture_offset_from_planned_ac": {
+            "mean": float(offset.mean()) if offset.size else None,
+            "min": float(offset.min()) if offset.size else None,
+            "max": float(offset.max()) if offset.size else None,
+            "p95_abs": float(np.percentile(np.abs(offset), 95)) if offset.size else None,
+        },
+        "arrivals_after_no_capture": int(after.sum()),
+        "not_at_centre_after_restart": share(away, int(after.sum())),
+        "mean_distance_from_centre_after_restart": float(dist0[after].mean())
+        if after.any()
+        else None,
+        "plan_on_step_grid_exact": share(log["snapped_exactly"] & planned, n_planned),
+    }
+    att = result.policy_logs.get("attacker")
+    if att is not None and "mode" in att:
+        from agents.attacker import MODE_NAMES
+
+        modes = att["mode"][planned]
+        out["attacker_choice_when_capture_planned"] = {
+            name: int((modes == i).sum()) for i, name in enumerate(MODE_NAMES) if i > 0
+        } | {"never_sensed": int((modes < 0).sum())}
+    return out

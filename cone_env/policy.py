@@ -92,9 +92,7 @@ class Policy(abc.ABC):
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
         if role not in self.roles:
-            raise ValueError(
-                f"policy {self.name!r} plays {' or '.join(self.roles)}, not {role}"
-            )
+            raise ValueError(f"policy {self.name!r} plays {' or '.join(self.roles)}, not {role}")
         self.params = params
         self.role = role
         self.batch_size = 0

@@ -1,0 +1,164 @@
+"""The paper's analytic attacker as a batched, step-by-step policy.
+
+Radial toward the target centre until it senses the defender (paper, Section
+II-A). At the first step it senses the defender it builds the Apollonius circle
+(eq. AC) of that moment and commits, as the paper's outcome analysis prescribes
+(Section Game Analysis):
+
+* the AC meets the target: go straight to a breach point (the target point
+  nearest the AC's centre, the deepest one inside the circle);
+* else the AC reaches beyond the outer arc: go straight to an evasion point (the
+  point of the outer arc nearest the AC's centre) and on out;
+* else capture is certain: go straight to the capture point that minimises the
+  defender's capture probability of the next attacker (eq. capture_point), and
+  wait there.
+
+The attacker sees only its own position, the defender's position while sensed,
+the time in the engagement and the attackers remaining. Its behaviour before
+sensing does not depend on the defender at all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import ClassVar
+
+import numpy as np
+
+from agents.defender import _unit_rows, warn_once
+from cone_env.geometry import apollonius_circle, unit
+from cone_env.params import GameParams
+from cone_env.policy import Policy
+from cone_env.theory import (
+    capture_point,
+    capture_table,
+    capture_table_lookup,
+    distance_to_target,
+    max_radius_in_sector,
+)
+
+__all__ = ["AnalyticAttacker"]
+
+RADIAL, BREACH, EVADE, CAPTURE = 0, 1, 2, 3
+MODE_NAMES = ("radial", "breach", "evade", "capture")
+
+
+class AnalyticAttacker(Policy):
+    """The paper's attacker (see the module docstring).
+
+    ``tol``: how far the AC must cross the target or the outer arc to count, a
+    guard against reading a tangent circle as crossing because of float32
+    observations (default ``1e-6 * (r0 + rho_t)``).
+    """
+
+    roles: ClassVar[tuple[str, ...]] = ("attacker",)
+    name: ClassVar[str] = "analytic"
+
+    def __init__(
+        self, params: GameParams, role: str = "attacker", tol: float | None = None
+    ) -> None:
+        super().__init__(params, role)
+        self.tol = 1e-6 * params.r_out if tol is None else float(tol)
+        warn_once(params, "AnalyticAttacker")
+        self.reset(0)
+
+    def reset(self, batch_size: int, seeds: Sequence[int | None] | None = None) -> None:
+        super().reset(batch_size, seeds)
+        n = self.params.num_attackers
+        self.mode = np.zeros(batch_size, dtype=np.int8)
+        self.goal = np.zeros((batch_size, 2))
+        self.log_mode = np.full((batch_size, n), -1, dtype=np.int8)
+        self.log_goal = np.zeros((batch_size, n, 2))
+
+    def engagement_log(self) -> dict[str, np.ndarray]:
+        """Per (row, engagement): ``mode`` chosen at sensing (-1: never sensed; else an
+        index into ``MODE_NAMES``) and its ``goal`` point."""
+        return {"mode": self.log_mode, "goal": self.log_goal}
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        p = self.params
+        v = self.view(obs)
+        xa = v.own
+        k = np.rint(obs[:, 5] * (p.max_engagement_time / p.dt)).astype(np.int64)
+        self.mode[k == 0] = RADIAL
+        decide = (self.mode == RADIAL) & v.visible
+        if decide.any():
+            rows = np.flatnonzero(decide)
+            eng = (
+                (p.num_attackers - v.remaining[rows]).astype(np.int64).clip(0, p.num_attackers - 1)
+            )
+            self._decide(rows, xa[rows], v.other[rows], eng)
+        u = -_unit_rows(xa)  # radial toward the centre
+        going = self.mode != RADIAL
+        if going.any():
+            to_goal = self.goal[going] - xa[going]
+            dist = np.sqrt((to_goal * to_goal).sum(1, keepdims=True))
+            step = p.nu * p.dt
+            # breach and evasion points are crossed at full speed; capture points reached and held
+            wait = (self.mode[going] == CAPTURE)[:, None]
+            speed = np.where(wait, np.minimum(dist / step, 1.0), 1.0)
+            direction = np.where(dist > 0.0, to_goal / np.maximum(dist, 1e-300), u[going])
+            u[going] = direction * speed
+        return u
+
+    def _decide(self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray) -> None:
+        p = self.params
+        c, r = apollonius_circle(xa, xd, p.nu)
+        breach = distance_to_target(p, c) < r - self.tol
+        evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
+        capture = ~breach & ~evade
+        goal = np.zeros((len(rows), 2))
+        if breach.any():
+            goal[breach] = _nearest_target_point(p, c[breach])
+        if evade.any():
+            goal[evade] = _nearest_outer_point(p, c[evade])
+        if capture.any():
+            goal[capture] = self._capture_points(c[capture], r[capture])
+        mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
+        self.mode[rows] = mode
+        self.goal[rows] = goal
+        self.log_mode[rows, eng] = mode
+        self.log_goal[rows, eng] = goal
+
+    def _capture_points(self, c: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """eq. capture_point for each AC; a (near-)tangent AC, which is what the
+        analytic defender offers, is read from the tangent-AC table (same argmin
+        up to the table's resolution), any other is searched."""
+        p = self.params
+        tol = 1e-3 * p.rho_a
+        tangent = (np.abs(np.sqrt((c * c).sum(1)) - (p.r0 + p.ac_radius)) < tol) & (
+            np.abs(r - p.ac_radius) < tol
+        )
+        out = np.zeros_like(c)
+        if tangent.any():
+            _, out[tangent] = capture_table_lookup(
+                capture_table(p), np.arctan2(c[tangent, 1], c[tangent, 0]), p.phi
+            )
+        if (~tangent).any():
+            out[~tangent], _ = capture_point(p, c[~tangent], r[~tangent])
+        return out
+
+
+def _nearest_target_point(p: GameParams, c: np.ndarray) -> np.ndarray:
+    """Nearest point of the target R_T to each point ``c`` outside it."""
+    ang = np.arctan2(c[:, 1], c[:, 0])
+    inside_angle = np.abs(ang) <= p.phi
+    on_arc = p.r0 * unit(ang)
+    best = np.where(inside_angle[:, None], on_arc, np.inf)
+    best_d = np.where(inside_angle, np.sqrt(((c - on_arc) ** 2).sum(1)), np.inf)
+    for sgn in (1.0, -1.0):
+        w = unit(np.array(sgn * p.phi))
+        s = np.clip(c @ w, 0.0, p.r0)
+        q = s[:, None] * w
+        d = np.sqrt(((c - q) ** 2).sum(1))
+        better = d < best_d
+        best = np.where(better[:, None], q, best)
+        best_d = np.where(better, d, best_d)
+    return best
+
+
+def _nearest_outer_point(p: GameParams, c: np.ndarray) -> np.ndarray:
+    """Nearest point of the outer arc to each point ``c``, aimed a little beyond it so
+    that the straight run crosses the arc."""
+    ang = np.clip(np.arctan2(c[:, 1], c[:, 0]), -p.phi, p.phi)
+    return (p.r_out + p.rho_a) * unit(ang)
