@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cone_env.geometry import _crossing, clamp_to_disc, slide_in_sector, wall_frames
+from cone_env.geometry import _crossing, clamp_to_disc, dot2, slide_in_sector, wall_sides
 from cone_env.params import GameParams
 
 __all__ = [
@@ -181,7 +181,6 @@ class BatchGame:
         self._rho_a2 = params.rho_a**2
         self._obs_scale = 1.0 / params.r_out
         self._t_scale = params.dt / params.max_engagement_time
-        self._nT = wall_frames(params.phi)[1].T.copy()
         # no breach (capture) is possible within a step that ends farther than these
         self._breach_guard2 = (params.r0 + params.nu * params.dt) ** 2
         self._capture_guard2 = (params.capture_radius + (1.0 + params.nu) * params.dt) ** 2
@@ -265,26 +264,40 @@ class BatchGame:
             raise RuntimeError("BatchGame.step() called before reset()")
         p0 = self.pos
         q = p0 + self._commands(u_d, u_a) * self._speed
-        # Fast path. Most steps of most games touch no boundary and can end in no
-        # event; four reductions prove it for the whole batch, and then the exact
-        # path would return q unchanged.
-        if self.fast_path and self._all_live and self._t_max + 1 < self._max_steps:
-            r2 = (q * q).sum(2)
-            rel = q[1] - q[0]
-            if (
-                (q @ self._nT).min() >= 0.0
-                and r2.max() <= self._r_out2
-                and r2[1].min() > self._breach_guard2
-                and (rel * rel).sum(1).min() > self._capture_guard2
-            ):
-                self.pos = q
-                self.steps += 1
-                self.t_steps += 1
-                self._t_max += 1
-                b = self.batch_size
-                none = np.zeros(b, dtype=np.int64)
-                return StepResult(none, np.zeros((b, 2)), np.zeros(b), np.zeros(b, dtype=bool))
-        return self._step_exact(p0, q)
+        quiet = self._quiet(p0, q)
+        if self._all_live and quiet.all():
+            # no game touches a boundary or can end: the exact step would return q
+            self.pos = q
+            self.steps += 1
+            self.t_steps += 1
+            self._t_max += 1
+            b = self.batch_size
+            none = np.zeros(b, dtype=np.int64)
+            return StepResult(none, np.zeros((b, 2)), np.zeros(b), np.zeros(b, dtype=bool))
+        return self._step_exact(p0, q, quiet)
+
+    def _quiet(self, p0: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Games whose move ``p0 -> q`` surely touches no wall, outer arc, target or
+        other player, and does not time out: for them the exact step returns ``q``.
+
+        Conservative guards: a segment can enter the target (capture disc) only if
+        it ends within one step's length of it.
+        """
+        b = self.batch_size
+        if not self.fast_path or self._t_max + 1 >= self._max_steps:
+            return np.zeros(b, dtype=bool)
+        phi = self.params.phi
+        sq = wall_sides(q, phi)
+        if phi <= np.pi / 2:
+            quiet = np.minimum(sq[0], sq[1]).min(0) >= 0.0
+        else:
+            sp = wall_sides(p0, phi)
+            quiet = (((sq[0] >= 0.0) | (sp[0] < -1e-9)) & ((sq[1] >= 0.0) | (sp[1] < -1e-9))).all(0)
+        r2 = dot2(q, q)
+        rel = q[1] - q[0]
+        quiet &= (r2.max(0) <= self._r_out2) & (r2[1] > self._breach_guard2)
+        quiet &= dot2(rel, rel) > self._capture_guard2
+        return quiet
 
     def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:
         """Validated ``(2, B, 2)`` commands; rows of norm > 1 scaled to norm 1."""
@@ -303,57 +316,67 @@ class BatchGame:
             x0, y0, x1, y1 = u.ravel().tolist()
             if x0 * x0 + y0 * y0 <= _UNIT2 and x1 * x1 + y1 * y1 <= _UNIT2:
                 return u
-        elif (u * u).sum(2).max() <= _UNIT2:
-            return u
-        u[0] = validate_actions(u[0], b, "defender")
-        u[1] = validate_actions(u[1], b, "attacker")
+            n2 = None
+        else:
+            n2 = dot2(u, u)
+            if n2.max() <= _UNIT2:
+                return u
+        for k, who in enumerate(("defender", "attacker")):
+            rows = slice(None) if n2 is None else np.flatnonzero(~(n2[k] <= _UNIT2))
+            u[k, rows] = validate_actions(u[k, rows], len(u[k, rows]), who)
         return u
 
-    def _step_exact(self, p0: np.ndarray, q: np.ndarray) -> StepResult:
-        """The general step: wall sliding, swept event tests, arrivals."""
+    def _step_exact(self, p0: np.ndarray, q: np.ndarray, quiet: np.ndarray) -> StepResult:
+        """The general step for the games not proven quiet: wall sliding, swept event
+        tests, timeouts, arrivals. Quiet games just take their move."""
         p = self.params
         b = self.batch_size
         live = ~self.done
         if not self._all_live:
             q[:, ~live] = p0[:, ~live]
-        xd0, xa0 = p0[0], p0[1]
-        # both players slide along the walls; the defender also along the outer arc
-        p1 = slide_in_sector(p0.reshape(2 * b, 2), q.reshape(2 * b, 2), p.phi).reshape(2, b, 2)
-        p1[0] = clamp_to_disc(p1[0], self._r_out)
-        xd1, xa1 = p1[0], p1[1]
-
-        # Swept events on the motion segments, solved together: capture (relative
-        # position enters the capture disc), breach (attacker enters the target
-        # disc; it is already inside the sector), evasion (attacker leaves the
-        # outer disc). The earliest wins; a tie goes to capture.
-        seg0 = np.empty((3, b, 2))
-        seg1 = np.empty((3, b, 2))
-        np.subtract(xa0, xd0, out=seg0[0])
-        np.subtract(xa1, xd1, out=seg1[0])
-        seg0[1:] = xa0
-        seg1[1:] = xa1
-        lam_c, lam_b, lam_e = _crossing(seg0, seg1, self._event_r2, self._event_sign)
-        lam = np.minimum(lam_b, lam_e)
-        hit = (lam_c <= 1.0) | (lam <= 1.0)
-        if not self._all_live:
-            hit &= live
-        self.pos = p1
-        self.steps += live
-        self.t_steps += live
+        rows = np.flatnonzero(~quiet & live)
+        m = len(rows)
         event = np.zeros(b, dtype=np.int64)
         event_point = np.zeros((b, 2))
         terminated = np.zeros(b, dtype=bool)
-        if hit.any():
-            cap = hit & (lam_c <= lam)
-            event[cap] = Event.CAPTURE
-            event[hit & ~cap & (lam_b <= lam_e)] = Event.BREACH
-            event[hit & ~cap & (lam_e < lam_b)] = Event.EVASION
-            lam_ev = np.where(cap, lam_c, lam)[hit]
-            event_point[hit] = xa0[hit] + lam_ev[:, None] * (xa1[hit] - xa0[hit])
-        timeout = (event == 0) & (self.t_steps >= self._max_steps) & live
-        if timeout.any():
-            event[timeout] = Event.TIMEOUT
-            event_point[timeout] = xa1[timeout]
+        if m:
+            a0 = p0[:, rows]
+            # both players slide along the walls; the defender also along the outer arc
+            a1 = slide_in_sector(a0.reshape(2 * m, 2), q[:, rows].reshape(2 * m, 2), p.phi)
+            a1 = a1.reshape(2, m, 2)
+            a1[0] = clamp_to_disc(a1[0], self._r_out)
+            q[:, rows] = a1
+            xd0, xa0, xd1, xa1 = a0[0], a0[1], a1[0], a1[1]
+            # Swept events on the motion segments, solved together: capture (relative
+            # position enters the capture disc), breach (attacker enters the target
+            # disc; it is already inside the sector), evasion (attacker leaves the
+            # outer disc). The earliest wins; a tie goes to capture.
+            seg0 = np.empty((3, m, 2))
+            seg1 = np.empty((3, m, 2))
+            np.subtract(xa0, xd0, out=seg0[0])
+            np.subtract(xa1, xd1, out=seg1[0])
+            seg0[1:] = xa0
+            seg1[1:] = xa1
+            lam_c, lam_b, lam_e = _crossing(seg0, seg1, self._event_r2, self._event_sign)
+            lam = np.minimum(lam_b, lam_e)
+            cap = lam_c <= np.minimum(lam, 1.0)
+            ev = np.where(
+                cap,
+                Event.CAPTURE,
+                np.where(
+                    lam > 1.0, Event.NONE, np.where(lam_b <= lam_e, Event.BREACH, Event.EVASION)
+                ),
+            )
+            lam_ev = np.where(cap, lam_c, np.minimum(lam, 1.0))
+            # a timeout ends an engagement only if nothing else did
+            ev = np.where(
+                (ev == Event.NONE) & (self.t_steps[rows] + 1 >= self._max_steps), Event.TIMEOUT, ev
+            )
+            event[rows] = ev
+            event_point[rows] = xa0 + lam_ev[:, None] * (xa1 - xa0)
+        self.pos = q
+        self.steps += live
+        self.t_steps += live
         ended = event > 0
         if ended.any():
             idx = np.flatnonzero(ended)
@@ -372,6 +395,7 @@ class BatchGame:
                 self.t_steps[last] = 0
                 self._remaining[last] = 0.0
                 self._all_live = False
+        event_point[~ended] = 0.0
         self._t_max = int(self.t_steps.max())
         reward = (event == Event.CAPTURE).astype(np.float64)
         return StepResult(
@@ -382,7 +406,7 @@ class BatchGame:
     def sensed(self) -> np.ndarray:
         """Whether each active attacker senses the defender (``|x_D - x_A| <= rho_a``)."""
         d = self.pos[0] - self.pos[1]
-        return ((d * d).sum(1) <= self._rho_a2) & ~self.done
+        return (dot2(d, d) <= self._rho_a2) & ~self.done
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """``(B, 7)`` float32 observations of the defender and of the attacker
@@ -395,7 +419,7 @@ class BatchGame:
         out = np.empty((2, self.batch_size, OBS_DIM))
         scaled = self.pos * self._obs_scale
         d = self.pos[0] - self.pos[1]
-        seen = (d * d).sum(1) <= self._rho_a2
+        seen = dot2(d, d) <= self._rho_a2
         out[:, :, 0:2] = scaled  # own positions
         out[0, :, 2:4] = scaled[1]
         out[0, :, 4] = 1.0

@@ -16,6 +16,7 @@ __all__ = [
     "angle",
     "apollonius_circle",
     "clamp_to_disc",
+    "dot2",
     "first_circle_crossing",
     "first_distance_crossing",
     "in_environment",
@@ -26,9 +27,11 @@ __all__ = [
     "slide_in_sector",
     "unit",
     "wall_frames",
+    "wall_sides",
 ]
 
 _EPS = 1e-12
+_ON_WALL = 1e-9  # distance within which a point counts as on a wall line
 
 
 def unit(theta: np.ndarray | float) -> np.ndarray:
@@ -68,6 +71,19 @@ def wall_frames(phi: float) -> tuple[np.ndarray, np.ndarray]:
     return w, n
 
 
+def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product over the trailing axis of 2 (an explicit sum: numpy's
+    reductions over a length-2 axis are several times slower)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def wall_sides(x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances ``n_k . x`` of points to the lines of the walls at ``+phi``
+    and ``-phi`` (>= 0 on the sector's side)."""
+    c, s = np.cos(phi), np.sin(phi)
+    return s * x[..., 0] - c * x[..., 1], s * x[..., 0] + c * x[..., 1]
+
+
 def in_sector(x: np.ndarray, phi: float, tol: float = 1e-9) -> np.ndarray:
     """``|angle x| <= phi`` (with the apex included), for convex and non-convex cones.
 
@@ -76,11 +92,10 @@ def in_sector(x: np.ndarray, phi: float, tol: float = 1e-9) -> np.ndarray:
     points that slid onto a wall.
     """
     x = np.asarray(x, dtype=np.float64)
-    _, n = wall_frames(phi)
-    side = x @ n.T  # (..., 2)
+    s_plus, s_minus = wall_sides(x, phi)
     if phi <= np.pi / 2:
-        return np.min(side, axis=-1) >= -tol
-    return np.max(side, axis=-1) >= -tol
+        return np.minimum(s_plus, s_minus) >= -tol
+    return np.maximum(s_plus, s_minus) >= -tol
 
 
 def in_target(x: np.ndarray, params: GameParams, tol: float = 1e-9) -> np.ndarray:
@@ -105,25 +120,36 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
     catches a move that would tunnel through the thin forbidden wedge of a
     non-convex cone. A final projection onto the nearer wall ray keeps every
     result inside the sector (it matters only for moves through the apex).
+    Only the rows whose move crosses a wall line are touched.
     """
-    w, n = wall_frames(phi)
-    sp = p @ n.T  # (B, 2) signed distances of p to the two wall lines
-    sq = q @ n.T
-    crossing = (sp >= 0.0) & (sq < 0.0)
-    if not crossing.any():
+    sp = wall_sides(p, phi)
+    sq = wall_sides(q, phi)
+    # a start that slid onto a wall may sit a rounding error outside it
+    cross = ((sp[0] >= -_ON_WALL) & (sq[0] < 0.0)) | ((sp[1] >= -_ON_WALL) & (sq[1] < 0.0))
+    if not cross.any():
         return q
+    rows = np.flatnonzero(cross)
     q = q.copy()
-    denom = np.where(crossing, sp - sq, 1.0)
-    lam = np.where(crossing, sp / denom, np.inf)  # fraction of the move at the wall line
+    q[rows] = _slide_rows(p[rows], q[rows], phi)
+    return q
+
+
+def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
+    """:func:`slide_in_sector` for rows whose move crosses a wall line."""
+    w, n = wall_frames(phi)
+    sp = p @ n.T  # (m, 2) signed distances of p to the two wall lines
+    sq = q @ n.T
+    crossing = (sp >= -_ON_WALL) & (sq < 0.0)
+    lam = np.where(crossing, np.maximum(sp, 0.0) / np.where(crossing, sp - sq, 1.0), np.inf)
     hit = p[:, None, :] + lam[..., None].clip(0.0, 1.0) * (q - p)[:, None, :]
     s_hit = np.einsum("bkj,kj->bk", hit, w)
     lam = np.where(s_hit >= -1e-12, lam, np.inf)  # only the rays, not their extensions
     k = np.argmin(lam, axis=1)
-    rows = np.flatnonzero(np.isfinite(lam[np.arange(len(k)), k]))
-    if rows.size:
-        kk = k[rows]
-        s = np.maximum(np.einsum("bj,bj->b", q[rows], w[kk]), 0.0)
-        q[rows] = s[:, None] * w[kk]
+    wall = np.isfinite(lam[np.arange(len(k)), k])
+    if wall.any():
+        kk = k[wall]
+        s = np.maximum(dot2(q[wall], w[kk]), 0.0)
+        q[wall] = s[:, None] * w[kk]
     outside = ~in_sector(q, phi, tol=0.0)
     if outside.any():
         q[outside] = _project_to_sector(q[outside], phi)
@@ -148,7 +174,7 @@ def project_to_environment(p: np.ndarray, q: np.ndarray, params: GameParams) -> 
 
 def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:
     """Points of ``q`` (B, 2) beyond ``radius`` moved radially onto the circle."""
-    r2 = (q * q).sum(1)
+    r2 = dot2(q, q)
     far = r2 > radius * radius
     if not far.any():
         return q
@@ -179,11 +205,11 @@ def _crossing(
     """:func:`segment_circle_crossing` with squared radii and signs (+1 entering,
     -1 leaving) precomputed, for the core's hot loop."""
     e = x1 - x0
-    a = (e * e).sum(-1)
-    b = (x0 * e).sum(-1)
+    a = dot2(e, e)
+    b = dot2(x0, e)
     # f(lam) = |x0 + lam e|^2 - r^2 = a lam^2 + 2 b lam + f0; we want the first lam
     # with sign * f(lam) <= 0: the smaller root when entering, the larger when leaving
-    f0 = (x0 * x0).sum(-1) - r2
+    f0 = dot2(x0, x0) - r2
     disc = b * b - a * f0  # >= 0 iff the segment's line meets the circle
     lam = (-b - sign * np.sqrt(np.maximum(disc, 0.0))) / np.maximum(a, _EPS)
     root = (a > _EPS) & (disc >= 0.0) & (lam >= 0.0) & (lam <= 1.0)
