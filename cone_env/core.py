@@ -103,18 +103,32 @@ def validate_actions(u: np.ndarray, batch: int, who: str) -> np.ndarray:
     u = np.asarray(u, dtype=np.float64)
     if u.shape != (batch, 2):
         raise ValueError(f"{who} action must have shape {(batch, 2)}, got {u.shape}")
-    if not np.isfinite(u).all():
-        bad = u[~np.isfinite(u).all(1)][0]
-        raise ValueError(f"{who} action must be finite, got {bad.tolist()}")
-    # divide by the largest component first so that huge commands do not overflow
-    m = np.abs(u).max(1)
-    big = m > 0.5  # only these rows can have norm > 1
-    if big.any():
-        u = u.copy()
-        v = u[big] / m[big, None]
-        n = np.sqrt((v * v).sum(1))
-        w = (n * m[big]) ** 2 > _UNIT2
-        u[np.flatnonzero(big)[w]] = v[w] / n[w, None]
+    finite = np.isfinite(u).all(1)
+    if not finite.all():
+        raise ValueError(f"{who} action must be finite, got {u[~finite][0].tolist()}")
+    return _scale_to_unit(u)
+
+
+def _scale_to_unit(u: np.ndarray) -> np.ndarray:
+    """Rows of the finite ``u`` (n, 2) with norm > 1 divided by their norm.
+
+    One formula whatever the batch, so a game's trajectory does not depend on its
+    batch neighbours; commands too large to square are first divided by their
+    largest component.
+    """
+    n2 = dot2(u, u)
+    big = n2 > _UNIT2
+    if not big.any():
+        return u
+    u = u.copy()
+    rows = np.flatnonzero(big)
+    nb = n2[rows]
+    ok = np.isfinite(nb)
+    u[rows[ok]] /= np.sqrt(nb[ok])[:, None]
+    if not ok.all():
+        r = rows[~ok]
+        v = u[r] / np.abs(u[r]).max(1, keepdims=True)
+        u[r] = v / np.sqrt(dot2(v, v))[:, None]
     return u
 
 
@@ -316,14 +330,10 @@ class BatchGame:
             x0, y0, x1, y1 = u.ravel().tolist()
             if x0 * x0 + y0 * y0 <= _UNIT2 and x1 * x1 + y1 * y1 <= _UNIT2:
                 return u
-            n2 = None
-        else:
-            n2 = dot2(u, u)
-            if n2.max() <= _UNIT2:
-                return u
-        for k, who in enumerate(("defender", "attacker")):
-            rows = slice(None) if n2 is None else np.flatnonzero(~(n2[k] <= _UNIT2))
-            u[k, rows] = validate_actions(u[k, rows], len(u[k, rows]), who)
+        elif dot2(u, u).max() <= _UNIT2:
+            return u
+        u[0] = validate_actions(u[0], b, "defender")
+        u[1] = validate_actions(u[1], b, "attacker")
         return u
 
     def _step_exact(self, p0: np.ndarray, q: np.ndarray, quiet: np.ndarray) -> StepResult:
@@ -360,20 +370,17 @@ class BatchGame:
             lam_c, lam_b, lam_e = _crossing(seg0, seg1, self._event_r2, self._event_sign)
             lam = np.minimum(lam_b, lam_e)
             cap = lam_c <= np.minimum(lam, 1.0)
-            ev = np.where(
-                cap,
-                Event.CAPTURE,
-                np.where(
-                    lam > 1.0, Event.NONE, np.where(lam_b <= lam_e, Event.BREACH, Event.EVASION)
-                ),
-            )
-            lam_ev = np.where(cap, lam_c, np.minimum(lam, 1.0))
+            ev = np.where(lam_b <= lam_e, Event.BREACH, Event.EVASION)
+            ev[lam > 1.0] = Event.NONE
+            ev[cap] = Event.CAPTURE
             # a timeout ends an engagement only if nothing else did
-            ev = np.where(
-                (ev == Event.NONE) & (self.t_steps[rows] + 1 >= self._max_steps), Event.TIMEOUT, ev
-            )
-            event[rows] = ev
-            event_point[rows] = xa0 + lam_ev[:, None] * (xa1 - xa0)
+            ev[(ev == Event.NONE) & (self.t_steps[rows] + 1 >= self._max_steps)] = Event.TIMEOUT
+            hit = ev > 0
+            if hit.any():
+                lam_ev = np.where(cap, lam_c, np.minimum(lam, 1.0))[hit, None]
+                r_hit = rows[hit]
+                event[r_hit] = ev[hit]
+                event_point[r_hit] = xa0[hit] + lam_ev * (xa1[hit] - xa0[hit])
         self.pos = q
         self.steps += live
         self.t_steps += live
@@ -395,7 +402,6 @@ class BatchGame:
                 self.t_steps[last] = 0
                 self._remaining[last] = 0.0
                 self._all_live = False
-        event_point[~ended] = 0.0
         self._t_max = int(self.t_steps.max())
         reward = (event == Event.CAPTURE).astype(np.float64)
         return StepResult(
