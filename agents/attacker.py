@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from agents.defender import _unit_rows, warn_once
-from cone_env.geometry import apollonius_circle, unit
+from cone_env.geometry import apollonius_circle, dot2, unit
 from cone_env.params import GameParams
 from cone_env.policy import Policy
 from cone_env.theory import (
@@ -59,6 +59,7 @@ class AnalyticAttacker(Policy):
     ) -> None:
         super().__init__(params, role)
         self.tol = 1e-6 * params.r_out if tol is None else float(tol)
+        self._steps_per_unit_time = params.max_engagement_time / params.dt
         warn_once(params, "AnalyticAttacker")
         self.reset(0)
 
@@ -67,6 +68,7 @@ class AnalyticAttacker(Policy):
         n = self.params.num_attackers
         self.mode = np.zeros(batch_size, dtype=np.int8)
         self.goal = np.zeros((batch_size, 2))
+        self.cmd = np.zeros((batch_size, 2))
         self.log_mode = np.full((batch_size, n), -1, dtype=np.int8)
         self.log_goal = np.zeros((batch_size, n, 2))
 
@@ -76,29 +78,29 @@ class AnalyticAttacker(Policy):
         return {"mode": self.log_mode, "goal": self.log_goal}
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
+        # The commands are piecewise constant (radial, then straight to a goal), so
+        # they are set at the engagement's start and at the decision, not re-read
+        # from the float32 observations every step.
         p = self.params
-        v = self.view(obs)
-        xa = v.own
-        k = np.rint(obs[:, 5] * (p.max_engagement_time / p.dt)).astype(np.int64)
-        self.mode[k == 0] = RADIAL
-        decide = (self.mode == RADIAL) & v.visible
+        o = np.asarray(obs, dtype=np.float64)
+        xa = o[:, 0:2] * p.r_out
+        k = np.rint(o[:, 5] * self._steps_per_unit_time)
+        new = k == 0
+        if new.any():
+            self.mode[new] = RADIAL
+            self.cmd[new] = -_unit_rows(xa[new])
+        decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
         if decide.any():
             rows = np.flatnonzero(decide)
-            eng = (
-                (p.num_attackers - v.remaining[rows]).astype(np.int64).clip(0, p.num_attackers - 1)
-            )
-            self._decide(rows, xa[rows], v.other[rows], eng)
-        u = -_unit_rows(xa)  # radial toward the centre
-        going = self.mode != RADIAL
-        if going.any():
-            to_goal = self.goal[going] - xa[going]
-            dist = np.sqrt((to_goal * to_goal).sum(1, keepdims=True))
-            step = p.nu * p.dt
-            # breach and evasion points are crossed at full speed; capture points reached and held
-            wait = (self.mode[going] == CAPTURE)[:, None]
-            speed = np.where(wait, np.minimum(dist / step, 1.0), 1.0)
-            direction = np.where(dist > 0.0, to_goal / np.maximum(dist, 1e-300), u[going])
-            u[going] = direction * speed
+            n = p.num_attackers
+            eng = np.clip(n - np.rint(o[rows, 6] * n), 0, n - 1).astype(np.int64)
+            self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng)
+        u = self.cmd.copy()
+        hold = self.mode == CAPTURE
+        if hold.any():
+            # capture points are reached and held: slow down on the last step
+            to_goal = self.goal[hold] - xa[hold]
+            u[hold] *= np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)[:, None]
         return u
 
     def _decide(self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray) -> None:
@@ -117,6 +119,7 @@ class AnalyticAttacker(Policy):
         mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
         self.mode[rows] = mode
         self.goal[rows] = goal
+        self.cmd[rows] = _unit_rows(goal - xa)
         self.log_mode[rows, eng] = mode
         self.log_goal[rows, eng] = goal
 
@@ -126,7 +129,7 @@ class AnalyticAttacker(Policy):
         up to the table's resolution), any other is searched."""
         p = self.params
         tol = 1e-3 * p.rho_a
-        tangent = (np.abs(np.sqrt((c * c).sum(1)) - (p.r0 + p.ac_radius)) < tol) & (
+        tangent = (np.abs(np.sqrt(dot2(c, c)) - (p.r0 + p.ac_radius)) < tol) & (
             np.abs(r - p.ac_radius) < tol
         )
         out = np.zeros_like(c)
@@ -145,12 +148,12 @@ def _nearest_target_point(p: GameParams, c: np.ndarray) -> np.ndarray:
     inside_angle = np.abs(ang) <= p.phi
     on_arc = p.r0 * unit(ang)
     best = np.where(inside_angle[:, None], on_arc, np.inf)
-    best_d = np.where(inside_angle, np.sqrt(((c - on_arc) ** 2).sum(1)), np.inf)
+    best_d = np.where(inside_angle, np.sqrt(dot2(c - on_arc, c - on_arc)), np.inf)
     for sgn in (1.0, -1.0):
         w = unit(np.array(sgn * p.phi))
         s = np.clip(c @ w, 0.0, p.r0)
         q = s[:, None] * w
-        d = np.sqrt(((c - q) ** 2).sum(1))
+        d = np.sqrt(dot2(c - q, c - q))
         better = d < best_d
         best = np.where(better[:, None], q, best)
         best_d = np.where(better, d, best_d)

@@ -7,10 +7,9 @@ Per engagement (paper sections Game Analysis to Game Progression):
    stackelberg over the full capturable set (``mode="full"``, the slow search).
    Only straight approaches that stay outside the attacker's sensing disc until
    the engagement are candidates (the premise of Lemma 2, lemma:sufficiency,
-   checked directly; see docs/theory.md). The engagement time is put on the
-   step grid and, for the tangent set, the engagement angle re-solved there, so
-   that the planned Apollonius circle is tangent to the target at a time the
-   simulation actually visits.
+   checked directly; see docs/theory.md). The candidate engagement times are
+   the simulation's step times, so the planned Apollonius circle is exactly
+   tangent to the target at a time the simulation visits.
 2. **Approach** in a straight line at the constant speed that reaches the
    engagement point at the planned time, aiming each step at the point implied
    by the attacker's *observed* position (identical to the plan against a
@@ -34,15 +33,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from cone_env.geometry import apollonius_circle, unit
+from cone_env.geometry import apollonius_circle, dot2, unit
 from cone_env.params import GameParams
 from cone_env.policy import Policy
-from cone_env.theory import (
-    approach_unsensed,
-    stackelberg_full,
-    stackelberg_simplified,
-    tangent_theta,
-)
+from cone_env.theory import stackelberg_full, stackelberg_simplified
 
 __all__ = ["AnalyticDefender"]
 
@@ -59,7 +53,8 @@ def warn_once(params: GameParams, who: str) -> None:
 
 
 def _unit_rows(v: np.ndarray) -> np.ndarray:
-    n = np.sqrt((v * v).sum(-1, keepdims=True))
+    """Rows of ``v`` (n, 2) scaled to unit length; zero rows stay zero."""
+    n = np.sqrt(dot2(v, v))[:, None]
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0.0)
 
 
@@ -94,6 +89,7 @@ class AnalyticDefender(Policy):
         warn_once(params, f"AnalyticDefender(mode={mode!r})")
         self.planning_time_s = 0.0
         self.plans = 0
+        self._steps_per_unit_time = params.max_engagement_time / params.dt
         self.reset(0)
 
     # ------------------------------------------------------------------ state
@@ -108,6 +104,8 @@ class AnalyticDefender(Policy):
         self.via_centre = np.zeros(b, dtype=bool)
         self.ac_c0 = np.zeros((b, 2))
         self.ac_r0 = np.zeros(b)
+        self.vel = np.zeros((b, 2))  # planned approach velocity
+        self.dir_a0 = np.zeros((b, 2))  # the attacker's entry direction
         # one row of the log per engagement (see engagement_log)
         self.log_capturable = np.zeros((b, n), dtype=bool)
         self.log_tau = np.full((b, n), np.nan)
@@ -117,7 +115,6 @@ class AnalyticDefender(Policy):
         self.log_t_pursuit = np.full((b, n), np.nan)
         self.log_ac_centre = np.zeros((b, n, 2))
         self.log_ac_radius = np.full((b, n), np.nan)
-        self.log_snapped = np.zeros((b, n), dtype=bool)
 
     def engagement_log(self) -> dict[str, np.ndarray]:
         """Per (row, engagement): the plan and what happened to it.
@@ -126,8 +123,7 @@ class AnalyticDefender(Policy):
         engagement time and max-min value; ``xd0``: defender position at the
         arrival; ``sensed_early``: sensed before the planned time;
         ``t_pursuit``: time the pursuit started; ``ac_centre``/``ac_radius``: the
-        AC the pursuit was built on; ``snapped_exactly``: the plan was put on the
-        step grid without losing tangency.
+        AC the pursuit was built on.
         """
         return {
             "capturable": self.log_capturable,
@@ -138,44 +134,55 @@ class AnalyticDefender(Policy):
             "t_pursuit": self.log_t_pursuit,
             "ac_centre": self.log_ac_centre,
             "ac_radius": self.log_ac_radius,
-            "snapped_exactly": self.log_snapped,
         }
 
     # ------------------------------------------------------------------- act
     def _act(self, obs: np.ndarray) -> np.ndarray:
         p = self.params
-        v = self.view(obs)
-        xd, xa = v.own, v.other
-        k = np.rint(obs[:, 5] * (p.max_engagement_time / p.dt)).astype(np.int64)
-        eng = (p.num_attackers - v.remaining).astype(np.int64).clip(0, p.num_attackers - 1)
-        active = v.visible
-        self.phase[~active] = IDLE
+        o = np.asarray(obs, dtype=np.float64)
+        xd = o[:, 0:2] * p.r_out
+        xa = o[:, 2:4] * p.r_out
+        active = o[:, 4] > 0.5
+        # steps into the engagement (float32 cannot hold the time exactly)
+        k = np.rint(o[:, 5] * self._steps_per_unit_time).astype(np.int64)
+        if not active.all():
+            self.phase[~active] = IDLE
         new = active & (k == 0)
         if new.any():
-            self._plan(np.flatnonzero(new), xd, xa, eng)
+            self._plan(np.flatnonzero(new), xd, xa, self._engagement_index(o))
 
         # full information starts when the attacker senses us, or at the planned time
-        d = xa - xd
-        sensed = active & ((d * d).sum(1) <= p.rho_a**2 * (1.0 + 1e-9))
-        start = (self.phase == APPROACH) & (sensed | (k >= self.k_eng))
-        early = (self.phase == APPROACH) & sensed & (k < self.k_eng)
-        self.log_sensed_early[early, eng[early]] = True
-        if start.any():
-            rows = np.flatnonzero(start)
-            self._start_pursuit(rows, xd[rows], xa[rows], k[rows], eng[rows])
+        approach = self.phase == APPROACH
+        if approach.any():
+            d = xa - xd
+            sensed = dot2(d, d) <= p.rho_a**2 * (1.0 + 1e-9)
+            due = k >= self.k_eng
+            start = approach & (sensed | due)
+            if start.any():
+                rows = np.flatnonzero(start)
+                eng = self._engagement_index(o)[rows]
+                early = sensed[rows] & ~due[rows]
+                self.log_sensed_early[rows[early], eng[early]] = True
+                self._start_pursuit(rows, xd[rows], xa[rows], k[rows], eng)
 
-        u = np.zeros((len(obs), 2))
-        m = self.phase == APPROACH
+        u = np.zeros((len(o), 2))
+        phase = self.phase
+        m = phase == APPROACH
         if m.any():
             u[m] = self._approach(np.flatnonzero(m), xd[m], xa[m], k[m])
-        m = self.phase == PURSUE
+        m = phase == PURSUE
         if m.any():
             u[m] = self._pursue(np.flatnonzero(m), xd[m], xa[m])
-        m = self.phase == RESTART
+        m = phase == RESTART
         if m.any():
-            r = np.sqrt((xd[m] * xd[m]).sum(1, keepdims=True))
-            u[m] = -_unit_rows(xd[m]) * np.minimum(r / p.dt, 1.0)
+            x = xd[m]
+            r = np.sqrt(dot2(x, x))
+            u[m] = -_unit_rows(x) * np.minimum(r / p.dt, 1.0)[:, None]
         return u
+
+    def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
+        n = self.params.num_attackers
+        return np.clip(n - np.rint(obs[:, 6] * n), 0, n - 1).astype(np.int64)
 
     # --------------------------------------------------------------- phases
     def _plan(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, eng: np.ndarray) -> None:
@@ -184,10 +191,11 @@ class AnalyticDefender(Policy):
         ta0 = np.clip(np.arctan2(xa[rows, 1], xa[rows, 0]), -p.phi, p.phi)
         t0 = time.perf_counter()
         if self.mode == "simplified":
-            res = stackelberg_simplified(p, xd0, ta0, unsensed=True, refine=False)
+            res = stackelberg_simplified(p, xd0, ta0, unsensed=True, refine=False, tau_step=p.dt)
         else:
-            res = stackelberg_full(p, xd0, ta0)
-        k_eng, theta, ok, exact = self._snap(xd0, ta0, res.tau, res.theta, res.capturable)
+            res = stackelberg_full(p, xd0, ta0, tau_step=p.dt)
+        ok, theta = res.capturable, res.theta
+        k_eng = np.maximum(np.rint(res.tau / p.dt).astype(np.int64), 1)
         self.planning_time_s += time.perf_counter() - t0
         self.plans += len(rows)
         e = eng[rows]
@@ -195,7 +203,6 @@ class AnalyticDefender(Policy):
         self.log_tau[rows, e] = np.where(ok, k_eng * p.dt, np.nan)
         self.log_value[rows, e] = np.where(ok, res.value, np.nan)
         self.log_xd0[rows, e] = xd0
-        self.log_snapped[rows, e] = exact
         self.theta_a0[rows] = ta0
         self.theta_rel[rows] = theta
         self.k_eng[rows] = k_eng
@@ -205,73 +212,44 @@ class AnalyticDefender(Policy):
             via = np.abs(np.arctan2(xd0[:, 1], xd0[:, 0]) - ta0) > np.pi
         length = np.where(
             via,
-            np.sqrt((xd0 * xd0).sum(1)) + np.sqrt((x_eng * x_eng).sum(1)),
-            np.sqrt(((x_eng - xd0) ** 2).sum(1)),
+            np.sqrt(dot2(xd0, xd0)) + np.sqrt(dot2(x_eng, x_eng)),
+            np.sqrt(dot2(x_eng - xd0, x_eng - xd0)),
         )
         tau = np.maximum(k_eng * p.dt, p.dt)
         self.speed[rows] = np.minimum(length / tau, 1.0)
         self.via_centre[rows] = via
         self.phase[rows] = np.where(ok, APPROACH, RESTART)
+        self.dir_a0[rows] = unit(ta0)
+        self.vel[rows] = self._aim(rows, xd0, xa[rows], np.zeros(len(rows), dtype=np.int64))
 
     def _engagement_point(self, ta0: np.ndarray, tau: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """eq. xaxd_taue: ``(r0 + rho_t - nu tau) u(theta_a0) + rho_a u(theta_a0 + theta)``."""
         p = self.params
         a = p.r_out - p.nu * tau
-        return a[:, None] * unit(ta0) + p.rho_a * unit(ta0 + theta)
-
-    def _snap(
-        self,
-        xd0: np.ndarray,
-        ta0: np.ndarray,
-        tau: np.ndarray,
-        theta: np.ndarray,
-        capturable: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Put the planned engagement on the step grid.
-
-        Tries the grid times around ``tau`` (nearest first, then later ones) and,
-        on the tangent set, re-solves the tangent angle there; keeps the first
-        that is still reachable unsensed. Returns (step, theta, capturable,
-        snapped exactly); a plan that cannot be snapped keeps the nearest grid
-        time and its continuous angle.
-        """
-        p = self.params
-        k0 = np.rint(tau / p.dt).astype(np.int64)
-        k_best = np.maximum(k0, 1)
-        th_best = theta.copy()
-        exact = np.zeros(len(tau), dtype=bool)
-        if self.mode != "simplified":
-            return k_best, th_best, capturable, capturable.copy()
-        todo = capturable.copy()
-        sign = np.where(theta >= 0.0, 1.0, -1.0)
-        for dk in (0, 1, -1, 2, 3):
-            if not todo.any():
-                break
-            k = np.maximum(k0 + dk, 1)
-            th_tan, valid = tangent_theta(p, k * p.dt)
-            th = sign * th_tan
-            x_eng = self._engagement_point(ta0, k * p.dt, th)
-            reach = np.sqrt(((x_eng - xd0) ** 2).sum(1)) <= k * p.dt * (1.0 - 1e-9)
-            if p.phi > np.pi / 2:
-                th_d = np.arctan2(xd0[:, 1], xd0[:, 0])
-                via = np.abs(th_d - ta0) > np.pi
-                via_len = np.sqrt((xd0 * xd0).sum(1)) + np.sqrt((x_eng * x_eng).sum(1))
-                reach = np.where(via, via_len <= k * p.dt * (1.0 - 1e-9), reach)
-            in_cone = np.abs(np.arctan2(x_eng[:, 1], x_eng[:, 0])) <= p.phi
-            quiet = approach_unsensed(p, xd0, ta0, k * p.dt, th)
-            good = todo & valid & reach & in_cone & quiet
-            k_best = np.where(good, k, k_best)
-            th_best = np.where(good, th, th_best)
-            exact |= good
-            todo &= ~good
-        return k_best, th_best, capturable, exact
+        return a[..., None] * unit(ta0) + p.rho_a * unit(ta0 + theta)
 
     def _approach(
         self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
     ) -> np.ndarray:
+        """The planned constant velocity while the attacker keeps to its predicted
+        radial path; re-aimed (:meth:`_aim`) when it strays or on the legs of a
+        path through the centre."""
+        p = self.params
+        u = self.vel[rows]
+        pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0[rows]
+        off = xa - pred
+        redo = (dot2(off, off) > (1e-5 * p.r_out) ** 2) | self.via_centre[rows]
+        if redo.any():
+            u[redo] = self._aim(rows[redo], xd[redo], xa[redo], k[redo])
+        return u
+
+    def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Velocity that reaches the engagement point implied by the attacker's
+        observed position at the planned step."""
         p = self.params
         remaining = np.maximum(self.k_eng[rows] - k, 1) * p.dt
         # where the attacker will be at the engagement if it keeps moving radially
-        r_a = np.sqrt((xa * xa).sum(1, keepdims=True))
+        r_a = np.sqrt(dot2(xa, xa))[:, None]
         xa_eng = xa * np.maximum(r_a - p.nu * remaining[:, None], 0.0) / np.maximum(r_a, 1e-12)
         # aim a hair inside the sensing radius: the attacker then senses us on the
         # planned step despite float32 observations, and the AC it sees is (slightly
@@ -283,12 +261,12 @@ class AnalyticDefender(Policy):
         via = self.via_centre[rows]
         if via.any():
             # first leg: to the centre at the planned speed; arrive exactly on it
-            r_d = np.sqrt((xd[via] * xd[via]).sum(1, keepdims=True))
+            r_d = np.sqrt(dot2(xd[via], xd[via]))[:, None]
             spd = self.speed[rows][via][:, None]
             u[via] = -_unit_rows(xd[via]) * np.minimum(spd, r_d / p.dt)
             arrived = r_d[:, 0] <= 1e-9
             self.via_centre[rows[via][arrived]] = False
-        n = np.sqrt((u * u).sum(1, keepdims=True))
+        n = np.sqrt(dot2(u, u))[:, None]
         return np.where(n > 1.0, u / np.maximum(n, 1e-300), u)
 
     def _start_pursuit(

@@ -270,7 +270,6 @@ def diagnostics(result: EvalResult) -> dict[str, Any]:
         "mean_distance_from_centre_after_restart": float(dist0[after].mean())
         if after.any()
         else None,
-        "plan_on_step_grid_exact": share(log["snapped_exactly"] & planned, n_planned),
     }
     att = result.policy_logs.get("attacker")
     if att is not None and "mode" in att:

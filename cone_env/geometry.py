@@ -37,7 +37,10 @@ _ON_WALL = 1e-9  # distance within which a point counts as on a wall line
 def unit(theta: np.ndarray | float) -> np.ndarray:
     """``u(theta) = [cos theta, sin theta]`` with a trailing axis of 2."""
     theta = np.asarray(theta, dtype=np.float64)
-    return np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+    out = np.empty((*theta.shape, 2))
+    np.cos(theta, out=out[..., 0])
+    np.sin(theta, out=out[..., 1])
+    return out
 
 
 def angle(x: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from cone_env.theory._util import (
     uniform_interp,
 )
 from cone_env.theory.capture import capture_point, capture_table, capture_table_lookup
-from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact
+from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact, tangent_theta
 from cone_env.theory.reach import ENGAGEMENTS, _tangent_param
 
 __all__ = ["TIE_TOL", "StackelbergResult", "stackelberg_full", "stackelberg_simplified"]
@@ -68,10 +68,20 @@ class _TangentCandidates:
 
 
 @functools.lru_cache(maxsize=64)
-def _tangent_candidates(key: GeometryKey, n: int) -> _TangentCandidates:
+def _tangent_candidates(key: GeometryKey, n: int, tau_step: float = 0.0) -> _TangentCandidates:
+    """``n`` tangent engagements spread over theta, or with ``tau_step > 0`` every
+    tangent engagement at a multiple of ``tau_step`` (a simulation's step grid)."""
     params = params_from_key(key)
-    t = np.linspace(0.0, 1.0, n)
-    tau, theta = _tangent_param(params, t)
+    if tau_step > 0.0:
+        k = np.arange(
+            math.ceil(max(params.tau1, 0.0) / tau_step - 1e-9),
+            math.floor(params.tau2 / tau_step + 1e-9) + 1,
+        )
+        tau = k * tau_step
+        theta, valid = tangent_theta(params, tau)
+        tau, theta = tau[valid], theta[valid]
+    else:
+        tau, theta = _tangent_param(params, np.linspace(0.0, 1.0, n))
     a = params.r_out - params.nu * tau
     br = params.beta * params.rho_a
     x = a + params.rho_a * np.cos(theta)
@@ -80,6 +90,12 @@ def _tangent_candidates(key: GeometryKey, n: int) -> _TangentCandidates:
     # tangent AC: max |x| over AC <= |x_C| + r_C = r0 + 2 gamma rho_a (Remark capturecone)
     escape_ok = params.capture_cone_radius <= params.r_out + length_tol(params)
     return _TangentCandidates(tau, theta, np.hypot(x, y), np.arctan2(y, x), psi_rel, escape_ok)
+
+
+def _candidates(params: GameParams, n: int, tau_step: float | None) -> _TangentCandidates:
+    if tau_step is not None and not (math.isfinite(tau_step) and tau_step > 0.0):
+        raise ValueError(f"tau_step must be None or a finite number > 0, got {tau_step!r}")
+    return _tangent_candidates(geometry_key(params), int(n), float(tau_step or 0.0))
 
 
 def _canonical(xd0: np.ndarray, theta_a0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -137,6 +153,7 @@ def stackelberg_simplified(
     refine: bool = True,
     force: bool = False,
     unsensed: bool = False,
+    tau_step: float | None = None,
 ) -> StackelbergResult:
     """Defender's max-min engagement over the simplified capturable set (eq. stackelberg2).
 
@@ -149,13 +166,15 @@ def stackelberg_simplified(
     rotating the table's nearest entry. ``engagement``/``lemma3``/``nonconvex`` choose P.
     ``unsensed`` also requires the straight constant-speed approach to stay outside the
     attacker's sensing disc until tau (see :func:`approach_unsensed`; Lemma 2 assumes it,
-    but it fails for engagement points behind the attacker).
+    but it fails for engagement points behind the attacker). ``tau_step``: take instead
+    every tangent engagement at a multiple of it (a simulation's ``dt``), so that the
+    chosen circle is exactly tangent at a time the simulation visits.
     """
     check_choice("engagement", engagement, ENGAGEMENTS)
     xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
     B = xd0.shape[0]
     xd, ta, flip = _canonical(xd0, theta_a0)
-    cand = _tangent_candidates(geometry_key(params), int(n_candidates))
+    cand = _candidates(params, n_candidates, tau_step)
     table = capture_table(params, engagement, lemma3, nonconvex)
     tol = length_tol(params)
     r = hypot2(xd)[:, None, None]
@@ -265,23 +284,26 @@ def stackelberg_full(
     n_theta: int = 48,
     n_boundary: int = 64,
     n_tangent: int = 256,
+    tau_step: float | None = None,
 ) -> StackelbergResult:
     """Defender's max-min engagement over the full capturable set (eq. stackelberg): a
     (tau, theta) grid over (0, rho_t / nu) x (-pi, pi] plus the ``n_tangent`` tangent
     candidates of eq. stackelberg2 (so the result is never worse), kept where in S_engage (exact
     predicates), the engagement point is in the cone and reachable; each candidate's value is
     min P over its AC by the batched capture-point routine. Slow by design (the paper calls it
-    intractable in real time)."""
+    intractable in real time). ``tau_step``: put every candidate's tau on multiples of it."""
     xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
     B = xd0.shape[0]
     xd, ta, flip = _canonical(xd0, theta_a0)
     tol = length_tol(params)
     t_hi = params.rho_t / params.nu
     tau_g = (np.arange(n_tau) + 0.5) * t_hi / n_tau
+    if tau_step:
+        tau_g = np.unique(np.maximum(np.rint(tau_g / tau_step), 1.0)) * tau_step
     th_g = (np.arange(n_theta) + 0.5) * 2.0 * np.pi / n_theta - np.pi
     TAU, TH = (g.ravel() for g in np.meshgrid(tau_g, th_g, indexing="ij"))
     # the tangent candidates too, so the full search is never worse than eq. stackelberg2
-    cand = _tangent_candidates(geometry_key(params), int(n_tangent))
+    cand = _candidates(params, n_tangent, tau_step)
     TAU = np.concatenate((TAU, cand.tau, cand.tau))
     TH = np.concatenate((TH, cand.theta, -cand.theta))
     order = np.argsort(TAU, kind="stable")
