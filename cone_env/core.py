@@ -116,7 +116,8 @@ def _scale_to_unit(u: np.ndarray) -> np.ndarray:
     batch neighbours; commands too large to square are first divided by their
     largest component.
     """
-    n2 = dot2(u, u)
+    with np.errstate(over="ignore"):  # too large to square: handled below
+        n2 = dot2(u, u)
     big = n2 > _UNIT2
     if not big.any():
         return u
@@ -330,8 +331,11 @@ class BatchGame:
             x0, y0, x1, y1 = u.ravel().tolist()
             if x0 * x0 + y0 * y0 <= _UNIT2 and x1 * x1 + y1 * y1 <= _UNIT2:
                 return u
-        elif dot2(u, u).max() <= _UNIT2:
-            return u
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):  # NaN, inf: checked below
+                small = dot2(u, u).max() <= _UNIT2
+            if small:
+                return u
         u[0] = validate_actions(u[0], b, "defender")
         u[1] = validate_actions(u[1], b, "attacker")
         return u
@@ -432,9 +436,10 @@ class BatchGame:
         if not self._all_live:
             active = ~self.done
             seen &= active
-            out[0, :, 2:4] *= active[:, None]
+            out[0, :, 2:4] = np.where(active[:, None], scaled[1], 0.0)
             out[0, :, 4] = active
-        out[1, :, 2:4] = scaled[0] * seen[:, None]
+        # np.where, not a product: -0.0 would reveal the sign of a hidden coordinate
+        out[1, :, 2:4] = np.where(seen[:, None], scaled[0], 0.0)
         out[1, :, 4] = seen
         out[:, :, 5] = self.t_steps * self._t_scale
         out[:, :, 6] = self._remaining
@@ -454,7 +459,7 @@ class BatchGame:
         sensed, time fraction, remaining fraction."""
         out = np.empty((self.batch_size, 8))
         out[:, 0:2] = self.pos[0] * self._obs_scale
-        out[:, 2:4] = self.pos[1] * (self._obs_scale * ~self.done)[:, None]
+        out[:, 2:4] = np.where(self.done[:, None], 0.0, self.pos[1] * self._obs_scale)
         out[:, 4] = ~self.done
         out[:, 5] = self.sensed()
         out[:, 6] = self.t_steps * self._t_scale

@@ -138,14 +138,23 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
 
 
 def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
-    """:func:`slide_in_sector` for rows whose move crosses a wall line."""
-    w, n = wall_frames(phi)
-    sp = p @ n.T  # (m, 2) signed distances of p to the two wall lines
-    sq = q @ n.T
-    crossing = (sp >= -_ON_WALL) & (sq < 0.0)
-    lam = np.where(crossing, np.maximum(sp, 0.0) / np.where(crossing, sp - sq, 1.0), np.inf)
-    hit = p[:, None, :] + lam[..., None].clip(0.0, 1.0) * (q - p)[:, None, :]
-    s_hit = np.einsum("bkj,kj->bk", hit, w)
+    """:func:`slide_in_sector` for rows whose move crosses a wall line.
+
+    Elementwise arithmetic only (no BLAS products), so a row's result does not
+    depend on how many rows are processed with it.
+    """
+    w, _ = wall_frames(phi)
+    sp = np.stack(wall_sides(p, phi), axis=1)  # (m, 2) signed distances to the wall lines
+    sq = np.stack(wall_sides(q, phi), axis=1)
+    # the move goes from the inner side (or on the line) to strictly beyond it
+    crossing = (sp >= -_ON_WALL) & (sq < np.minimum(sp, 0.0))
+    lam = np.full(sp.shape, np.inf)
+    lam[crossing] = np.maximum(sp[crossing], 0.0) / (sp[crossing] - sq[crossing])
+    lam_c = np.minimum(lam, 1.0)
+    d = q - p
+    hit_x = p[:, 0:1] + lam_c * d[:, 0:1]
+    hit_y = p[:, 1:2] + lam_c * d[:, 1:2]
+    s_hit = hit_x * w[:, 0] + hit_y * w[:, 1]  # coordinate along each wall ray
     lam = np.where(s_hit >= -1e-12, lam, np.inf)  # only the rays, not their extensions
     k = np.argmin(lam, axis=1)
     wall = np.isfinite(lam[np.arange(len(k)), k])
@@ -162,10 +171,10 @@ def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
 def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
     """Nearest point of the wall rays (the sector's boundary) to points outside it."""
     w, _ = wall_frames(phi)
-    s = np.maximum(x @ w.T, 0.0)  # (B, 2)
+    s = np.maximum(x[:, 0:1] * w[:, 0] + x[:, 1:2] * w[:, 1], 0.0)  # (B, 2)
     cand = s[..., None] * w  # (B, 2, 2)
-    d = np.linalg.norm(cand - x[:, None, :], axis=-1)
-    k = np.argmin(d, axis=1)
+    diff = cand - x[:, None, :]
+    k = np.argmin(dot2(diff, diff), axis=1)
     return cand[np.arange(len(k)), k]
 
 

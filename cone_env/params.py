@@ -7,9 +7,12 @@ time is measured in "time for the defender to travel one length unit".
 from __future__ import annotations
 
 import math
+import numbers
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, NamedTuple
+
+import numpy as np
 
 __all__ = ["PAPER_PARAMS", "Assumptions", "GameParams"]
 
@@ -36,7 +39,7 @@ class Assumptions(NamedTuple):
 
 
 def _check_real(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a real number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
@@ -100,11 +103,9 @@ class GameParams:
         if not 0.0 < self.phi < math.pi:
             raise ValueError(f"phi must lie in (0, pi) radians, got {self.phi!r}")
         n = self.num_attackers
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            if isinstance(n, float) and n.is_integer() and n >= 1:
-                object.__setattr__(self, "num_attackers", int(n))
-            else:
-                raise ValueError(f"num_attackers must be an integer >= 1, got {n!r}")
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or n < 1:
+            raise ValueError(f"num_attackers must be an integer >= 1, got {n!r}")
+        object.__setattr__(self, "num_attackers", int(n))
         if self.arrival not in ARRIVAL_DISTRIBUTIONS:
             raise ValueError(
                 f"arrival must be one of {ARRIVAL_DISTRIBUTIONS}, got {self.arrival!r}"

@@ -6,6 +6,7 @@ one; all rules live there.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -158,7 +159,10 @@ class _ConeGame:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"{agent} action must have shape (2,), got {a.shape}")
-        return a  # finiteness and norm are checked by the core
+        x, y = a.tolist()
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"{agent} action must be finite, got {[x, y]}")
+        return a  # the norm is handled by the core
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -218,6 +222,8 @@ class raw_env(_ConeGame, AECEnv):
         self.agent_selection = self._selector.next()
 
     def step(self, action: Any) -> None:
+        if not self.game.started:
+            raise RuntimeError("step() called before reset(); call reset() first")
         agent = self.agent_selection
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
@@ -226,7 +232,7 @@ class raw_env(_ConeGame, AECEnv):
         if self._selector.is_last():
             result, term, trunc = self._world_step(self._pending[0], self._pending[1])
             r = float(result.reward[0])
-            self.rewards = {"defender": r, "attacker": -r}
+            self.rewards = {"defender": r, "attacker": 0.0 - r}
             self.terminations = dict.fromkeys(self.agents, term)
             self.truncations = dict.fromkeys(self.agents, trunc)
             self.infos = self._infos(result)
@@ -268,7 +274,7 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
         result, term, trunc = self._world_step(u_d, u_a)
         r = float(result.reward[0])
         obs = {a: self._obs[a].copy() for a in self.agents}
-        rewards = {"defender": r, "attacker": -r}
+        rewards = {"defender": r, "attacker": 0.0 - r}
         terms = dict.fromkeys(self.agents, term)
         truncs = dict.fromkeys(self.agents, trunc)
         infos = self._infos(result)

@@ -31,10 +31,8 @@ def _best(fn, repeat: int) -> float:
     return min(times)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args()
+def measure() -> list[tuple[str, float, str, str]]:
+    """The theory's speed figures as (quantity, value, unit, goal) rows."""
     p = GameParams()
     rng = np.random.default_rng(0)
     rows: list[tuple[str, float, str, str]] = []
@@ -80,7 +78,14 @@ def main() -> None:
     rows.append(("stackelberg_simplified per arrival, batch 1", t / 50 * 1e3, "ms", ""))
     t = _best(lambda: stackelberg_full(p, xd[:10], ta[:10]), 1)
     rows.append(("stackelberg_full per arrival (48x48 grid + tangent)", t / 10 * 1e3, "ms", "slow"))
+    return rows
 
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    rows = measure()
     w = max(len(r[0]) for r in rows)
     print(f"{'quantity':<{w}}  {'value':>12}  unit    goal")
     for name, val, unit, goal in rows:

@@ -1,0 +1,378 @@
+"""The speed benchmark: every figure measured in one run, so ratios are trustworthy.
+
+    python scripts/bench.py [--json results/bench.json] [--quick] [--skip NAME ...]
+
+Sections (``--skip`` takes their names): ``envs`` (AEC and parallel env under
+pre-sampled random actions, MPE simple_tag as an outside reference when
+``mpe2`` is installed), ``core`` (the batched core at batch 1, 64, 1024, 16384),
+``evaluator`` (analytic vs analytic, 100 trials x 200 arrivals, and the same
+policies through the AEC env), ``planning`` (the analytic defender's planning
+time per arrival), ``theory`` (scripts/bench_theory.py), ``sb3`` (PPO on the
+batched VecEnv and on DummyVecEnv, same hyperparameters). Each figure is
+printed beside its goal; wall time and the process's CPU time are both given
+where the machine may be shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import cone_env
+from cone_env.core import BatchGame, trial_seeds
+from cone_env.params import GameParams
+
+Row = dict[str, Any]
+
+
+def _row(name: str, value: float, unit: str, goal: str = "", **extra: Any) -> Row:
+    return {"quantity": name, "value": float(value), "unit": unit, "goal": goal, **extra}
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
+    """(wall s, CPU s of this process, result)."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return time.perf_counter() - w0, time.process_time() - c0, out
+
+
+# ---------------------------------------------------------------- environments
+def bench_envs(quick: bool) -> list[Row]:
+    rows = []
+    n_joint = 20_000 if quick else 100_000
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (n_joint + 1, 2, 2)).astype(np.float32)
+
+    def aec() -> int:
+        env = cone_env.env()
+        env.reset(seed=0)
+        i = 0
+        for _ in env.agent_iter(2 * n_joint):
+            _, _, term, trunc, _ = env.last()
+            env.step(None if (term or trunc) else acts[i // 2, i % 2])
+            i += 1
+            if not env.agents:
+                env.reset()
+        return i // 2
+
+    wall, cpu, steps = _timed(aec)
+    rows.append(
+        _row(
+            "AEC env cone_env.env(), joint steps/s",
+            steps / wall,
+            "steps/s",
+            ">= 20,000",
+            cpu_rate=steps / cpu,
+        )
+    )
+
+    def par() -> int:
+        env = cone_env.parallel_env()
+        env.reset(seed=0)
+        for i in range(n_joint):
+            if not env.agents:
+                env.reset()
+            env.step({"defender": acts[i, 0], "attacker": acts[i, 1]})
+        return n_joint
+
+    wall, cpu, steps = _timed(par)
+    rows.append(
+        _row("parallel env, joint steps/s", steps / wall, "steps/s", "> AEC", cpu_rate=steps / cpu)
+    )
+    try:
+        from mpe2 import simple_tag_v3
+    except ImportError:
+        rows.append(
+            _row("MPE simple_tag (mpe2 not installed)", float("nan"), "steps/s", "reference")
+        )
+    else:
+        n = n_joint // 10
+
+        def mpe() -> int:
+            env = simple_tag_v3.parallel_env(continuous_actions=True)
+            env.reset(seed=0)
+            for _ in range(n):
+                if not env.agents:
+                    env.reset()
+                env.step({a: env.action_space(a).sample() for a in env.agents})
+            return n
+
+        wall, cpu, steps = _timed(mpe)
+        rows.append(
+            _row(
+                "MPE simple_tag_v3 parallel env (reference), joint steps/s",
+                steps / wall,
+                "steps/s",
+                "reference",
+                cpu_rate=steps / cpu,
+            )
+        )
+    return rows
+
+
+# ------------------------------------------------------------------------ core
+def bench_core(quick: bool) -> list[Row]:
+    rows = []
+    p = GameParams()
+    budget = 3e5 if quick else 3e6  # env-steps per batch size
+    for b in (1, 64, 1024, 16384):
+        game = BatchGame(p, b)
+        game.reset(trial_seeds(0, b))
+        rng = np.random.default_rng(1)
+        acts = rng.uniform(-1, 1, (64, 2, b, 2))
+        n = max(int(budget // b), 50)
+
+        def run(game: BatchGame = game, acts: np.ndarray = acts, n: int = n) -> int:
+            for i in range(n):
+                if game.done.any():
+                    game.reset([None] * int(game.done.sum()), game.done)
+                game.step(acts[i % 64, 0], acts[i % 64, 1])
+            return n * game.batch_size
+
+        wall, cpu, steps = _timed(run)
+        goal = ">= 5e6 (batch >= 1024)" if b >= 1024 else ""
+        rows.append(
+            _row(
+                f"batched core, batch {b}, env-steps/s",
+                steps / wall,
+                "steps/s",
+                goal,
+                cpu_rate=steps / cpu,
+            )
+        )
+    return rows
+
+
+# ------------------------------------------------------------------- evaluator
+def bench_evaluator(quick: bool) -> list[Row]:
+    from cone_env.evaluate import evaluate
+    from cone_env.policy import make_policy
+
+    rows = []
+    trials, arrivals = (100, 20) if quick else (100, 200)
+    evaluate("analytic", "analytic", trials=2, attackers=2)  # build the theory tables
+    wall, cpu, res = _timed(
+        lambda: evaluate("analytic", "analytic", trials=trials, attackers=arrivals, seed=0)
+    )
+    mean, _ = res.summary()
+    rows.append(
+        _row(
+            f"evaluator analytic vs analytic, {trials} x {arrivals}, wall time",
+            wall,
+            "s",
+            "< 10 s" if not quick else "",
+            cpu_s=cpu,
+            capture_pct=mean,
+        )
+    )
+    rows.append(
+        _row(
+            "evaluator analytic vs analytic, env-steps/s",
+            res.env_steps / wall,
+            "steps/s",
+            "",
+            us_per_env_step=1e6 * wall / res.env_steps,
+        )
+    )
+    # the same policies through the AEC env, one game at a time
+    p = GameParams(num_attackers=3 if quick else 10)
+    pol = {r: make_policy("analytic", r, p) for r in ("defender", "attacker")}
+    for q in pol.values():
+        q.reset(1, [0])
+    env = cone_env.env(params=p)
+
+    def aec() -> int:
+        env.reset(seed=0)
+        n = 0
+        for agent in env.agent_iter():
+            obs, _, term, trunc, _ = env.last()
+            env.step(None if (term or trunc) else pol[agent].act(obs[None])[0])
+            n += 1
+        return n // 2
+
+    wall2, _, steps2 = _timed(aec)
+    rows.append(
+        _row(
+            "analytic vs analytic through the AEC env, env-steps/s",
+            steps2 / wall2,
+            "steps/s",
+            "",
+            us_per_env_step=1e6 * wall2 / steps2,
+        )
+    )
+    return rows
+
+
+# -------------------------------------------------------------------- planning
+def bench_planning(quick: bool) -> list[Row]:
+    from agents import AnalyticDefender
+    from cone_env.theory import stackelberg_full, stackelberg_simplified
+
+    p = GameParams()
+    rng = np.random.default_rng(0)
+    rows = []
+    n = 100
+    r = rng.uniform(0, p.capture_cone_radius, n)
+    th = rng.uniform(-p.phi, p.phi, n)
+    xd = np.stack((r * np.cos(th), r * np.sin(th)), axis=-1)
+    ta = rng.uniform(-p.phi, p.phi, n)
+    kw = {"unsensed": True, "refine": False, "tau_step": p.dt}  # what the defender calls
+    stackelberg_simplified(p, xd, ta, **kw)
+    for b in (100, 1):
+        reps = 20 if b == 100 else 3
+        wall, _, _ = _timed(
+            lambda b=b, reps=reps: [
+                stackelberg_simplified(p, xd[i : i + b], ta[i : i + b], **kw)
+                for _ in range(reps)
+                for i in range(0, n, b)
+            ]
+        )
+        rows.append(
+            _row(
+                f"defender planning (eq. stackelberg2), batch {b}, per arrival",
+                1e3 * wall / (reps * n),
+                "ms",
+                "< 1 ms (batch)" if b > 1 else "",
+            )
+        )
+    m = 5 if quick else 20
+    wall, _, _ = _timed(lambda: stackelberg_full(p, xd[:m], ta[:m], tau_step=p.dt))
+    rows.append(
+        _row(
+            "defender planning, full search (eq. stackelberg), per arrival",
+            1e3 * wall / m,
+            "ms",
+            "slow by design",
+        )
+    )
+    # as the defender experiences it inside the evaluator (rows arrive one or two per step)
+    from cone_env.evaluate import evaluate
+
+    d = AnalyticDefender(p)
+    evaluate(d, "analytic", trials=100, attackers=5 if quick else 20, seed=0)
+    rows.append(
+        _row(
+            "defender planning inside the evaluator (batch = arrivals per step)",
+            d.planning_ms_per_arrival(),
+            "ms",
+            "",
+            plans=d.plans,
+        )
+    )
+    return rows
+
+
+# ----------------------------------------------------------------------- theory
+def bench_theory_section(quick: bool) -> list[Row]:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_theory
+
+    return [_row(n, v, u, g) for n, v, u, g in bench_theory.measure()]
+
+
+# -------------------------------------------------------------------------- sb3
+def bench_sb3(quick: bool) -> list[Row]:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cone_env.gym_env import DefenderEnv
+    from cone_env.vec_env import ConeVecEnv
+
+    torch.set_num_threads(1)
+    n_envs, steps = 16, (8_192 if quick else 65_536)
+    kw = {
+        "n_steps": 256,
+        "batch_size": 1024,
+        "n_epochs": 4,
+        "verbose": 0,
+        "seed": 0,
+        "device": "cpu",
+        "policy_kwargs": {"net_arch": [64, 64]},
+    }
+    p = {"num_attackers": 5}
+    rows = []
+    for name, make in (
+        ("ConeVecEnv (batched core)", lambda: ConeVecEnv(n_envs, "defender", "analytic", **p)),
+        (
+            "DummyVecEnv of DefenderEnv",
+            lambda: DummyVecEnv(
+                [lambda: DefenderEnv(opponent="analytic", **p) for _ in range(n_envs)]
+            ),
+        ),
+    ):
+        venv = make()
+        model = PPO("MlpPolicy", venv, **kw)
+        wall, cpu, _ = _timed(lambda model=model: model.learn(steps))
+        rows.append(
+            _row(
+                f"SB3 PPO on {name}, {n_envs} envs, env-steps/s",
+                steps / wall,
+                "steps/s",
+                "",
+                cpu_rate=steps / cpu,
+            )
+        )
+    return rows
+
+
+SECTIONS: dict[str, Callable[[bool], list[Row]]] = {
+    "envs": bench_envs,
+    "core": bench_core,
+    "evaluator": bench_evaluator,
+    "planning": bench_planning,
+    "theory": bench_theory_section,
+    "sb3": bench_sb3,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument("--quick", action="store_true", help="smaller runs (a smoke test)")
+    ap.add_argument(
+        "--skip", nargs="*", default=[], choices=list(SECTIONS), help="sections to skip"
+    )
+    args = ap.parse_args(argv)
+    rows: list[Row] = []
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    for name, fn in SECTIONS.items():
+        if name in args.skip:
+            continue
+        print(f"[{name}]", file=sys.stderr, flush=True)
+        for r in fn(args.quick):
+            r["section"] = name
+            rows.append(r)
+            print(
+                f"  {r['quantity']:<72} {r['value']:>14,.4g} {r['unit']:<8} {r['goal']}", flush=True
+            )
+    meta = {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cone_env": cone_env.__version__,
+        "cpus": os.cpu_count(),
+        "load_average_at_start": load0,
+        "quick": args.quick,
+        "command": " ".join(["python", "scripts/bench.py", *(argv or sys.argv[1:])]),
+    }
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.json.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+        os.replace(tmp, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
