@@ -155,7 +155,9 @@ def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
     hit_x = p[:, 0:1] + lam_c * d[:, 0:1]
     hit_y = p[:, 1:2] + lam_c * d[:, 1:2]
     s_hit = hit_x * w[:, 0] + hit_y * w[:, 1]  # coordinate along each wall ray
-    lam = np.where(s_hit >= -1e-12, lam, np.inf)  # only the rays, not their extensions
+    # only the rays, not their extensions; a crossing at the apex itself blocks
+    # nothing unless the move ends outside, which the projection below handles
+    lam = np.where(s_hit > _ON_WALL, lam, np.inf)
     k = np.argmin(lam, axis=1)
     wall = np.isfinite(lam[np.arange(len(k)), k])
     if wall.any():

@@ -407,3 +407,13 @@ def test_apollonius_circle_matches_its_definition(nu: float) -> None:
     # the attacker is inside its circle, the defender outside
     assert (np.linalg.norm(xa - centre, axis=1) < radius).all()
     assert (np.linalg.norm(xd - centre, axis=1) > radius).all()
+
+
+@pytest.mark.parametrize("phi", [0.3, np.pi / 3, 2.0, 2.8, 3.1])
+def test_moves_from_the_apex_into_the_sector_are_free(phi: float) -> None:
+    """A player at the apex (the defender's start) moves freely in every direction
+    inside the sector; a regression: non-convex cones used to pin it to the apex."""
+    angles = np.linspace(-phi, phi, 41)[1:-1]
+    q = 0.05 * np.stack((np.cos(angles), np.sin(angles)), axis=1)
+    out = slide_in_sector(np.zeros_like(q), q, phi)
+    np.testing.assert_array_equal(out, q)
