@@ -28,7 +28,7 @@ _ATT = (210, 40, 40)
 _SENSE = (240, 170, 170)
 _AC = (20, 20, 20)
 _TEXT = (30, 30, 30)
-_FOOTER = 44
+_FOOTER = 62
 _MARK = {Event.CAPTURE: (30, 90, 200), Event.BREACH: (210, 40, 40), Event.EVASION: (230, 140, 0)}
 
 
@@ -63,7 +63,7 @@ class Renderer:
         pad = 0.06 * span.max()
         lo, span = lo - pad, span + 2 * pad
         self.scale = size / span.max()
-        self.w = max(64, round(span[0] * self.scale))
+        self.w = max(470, round(span[0] * self.scale))
         self.h = max(64, round(span[1] * self.scale)) + _FOOTER
         self._lo = lo
         self._ss = 2  # supersampling factor for smooth edges
@@ -164,6 +164,7 @@ class Renderer:
         if self._font is None:
             pg.font.init()
             self._font = pg.font.Font(None, 20)
+            self._small = pg.font.Font(None, 16)
         c = game.running_counts(0)
         n = self.params.num_attackers
         line1 = f"engagement {min(c['engagement'] + 1, n)}/{n}"
@@ -175,6 +176,27 @@ class Renderer:
         )
         frame.blit(self._font.render(line1, True, _TEXT), (8, self.h - _FOOTER + 4))
         frame.blit(self._font.render(line2, True, _TEXT), (8, self.h - _FOOTER + 22))
+        # legend: what the colours mean
+        x, y = 12, self.h - _FOOTER + 48
+        for label, col, kind in (
+            ("defender", _DEF, "dot"),
+            ("attacker", _ATT, "dot"),
+            ("sensing", _SENSE, "ring"),
+            ("Apollonius", _AC, "ring"),
+            ("capture", _MARK[Event.CAPTURE], "x"),
+            ("breach", _MARK[Event.BREACH], "x"),
+            ("evasion", _MARK[Event.EVASION], "x"),
+        ):
+            if kind == "dot":
+                pg.draw.circle(frame, col, (x, y), 4)
+            elif kind == "ring":
+                pg.draw.circle(frame, col, (x, y), 5, 1)
+            else:
+                pg.draw.line(frame, col, (x - 3, y - 3), (x + 3, y + 3))
+                pg.draw.line(frame, col, (x - 3, y + 3), (x + 3, y - 3))
+            text = self._small.render(label, True, _TEXT)
+            frame.blit(text, (x + 8, y - text.get_height() // 2))
+            x += 16 + text.get_width()
 
     def close(self) -> None:
         if self.window is not None:
