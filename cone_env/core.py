@@ -20,6 +20,7 @@ depends only on its own seed and the actions, never on its batch neighbours.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -208,6 +209,13 @@ class BatchGame:
         self._all_live = False
         self._t_max = 0
         self._remaining = np.zeros(b)
+        # the same constants as geometry.wall_sides, so both tests agree to the bit
+        self._sin_phi, self._cos_phi = float(np.sin(params.phi)), float(np.cos(params.phi))
+        # the result of a step in which nothing happened, shared and read-only
+        nothing = (np.zeros(b, np.int64), np.zeros((b, 2)), np.zeros(b), np.zeros(b, bool))
+        for a in nothing:
+            a.flags.writeable = False
+        self._nothing = StepResult(*nothing)
 
     @property
     def xd(self) -> np.ndarray:
@@ -286,9 +294,7 @@ class BatchGame:
             self.steps += 1
             self.t_steps += 1
             self._t_max += 1
-            b = self.batch_size
-            none = np.zeros(b, dtype=np.int64)
-            return StepResult(none, np.zeros((b, 2)), np.zeros(b), np.zeros(b, dtype=bool))
+            return self._nothing
         return self._step_exact(p0, q, quiet)
 
     def _quiet(self, p0: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -302,10 +308,11 @@ class BatchGame:
         if not self.fast_path or self._t_max + 1 >= self._max_steps:
             return np.zeros(b, dtype=bool)
         phi = self.params.phi
-        sq = wall_sides(q, phi)
         if phi <= np.pi / 2:
-            quiet = np.minimum(sq[0], sq[1]).min(0) >= 0.0
+            # both wall sides s x -+ c y >= 0, i.e. s x >= |c y| (exactly, in floats)
+            quiet = (self._sin_phi * q[..., 0] >= np.abs(self._cos_phi * q[..., 1])).all(0)
         else:
+            sq = wall_sides(q, phi)
             sp = wall_sides(p0, phi)
             quiet = (((sq[0] >= 0.0) | (sp[0] < -1e-9)) & ((sq[1] >= 0.0) | (sp[1] < -1e-9))).all(0)
         r2 = dot2(q, q)
@@ -329,7 +336,17 @@ class BatchGame:
         # one test covers NaN, inf and norms > 1 of both commands (NaN fails "<=")
         if b == 1:
             x0, y0, x1, y1 = u.ravel().tolist()
-            if x0 * x0 + y0 * y0 <= _UNIT2 and x1 * x1 + y1 * y1 <= _UNIT2:
+            n0, n1 = x0 * x0 + y0 * y0, x1 * x1 + y1 * y1
+            if n0 <= _UNIT2 and n1 <= _UNIT2:
+                return u
+            if n0 < math.inf and n1 < math.inf:
+                # the arithmetic of _scale_to_unit, on Python floats (same bits)
+                if n0 > _UNIT2:
+                    s0 = math.sqrt(n0)
+                    u[0, 0] = x0 / s0, y0 / s0
+                if n1 > _UNIT2:
+                    s1 = math.sqrt(n1)
+                    u[1, 0] = x1 / s1, y1 / s1
                 return u
         else:
             with np.errstate(over="ignore", invalid="ignore"):  # NaN, inf: checked below
