@@ -25,8 +25,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from agents.defender import _unit_rows, warn_once
-from cone_env.geometry import apollonius_circle, dot2, unit
+from agents.defender import warn_once
+from cone_env.geometry import apollonius_circle, dot2, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy
 from cone_env.theory import (
@@ -60,6 +60,7 @@ class AnalyticAttacker(Policy):
         super().__init__(params, role)
         self.tol = 1e-6 * params.r_out if tol is None else float(tol)
         self._steps_per_unit_time = params.max_engagement_time / params.dt
+        self._table = capture_table(params)  # capture points of the tangent ACs
         warn_once(params, "AnalyticAttacker")
         self.reset(0)
 
@@ -88,7 +89,7 @@ class AnalyticAttacker(Policy):
         new = k == 0
         if new.any():
             self.mode[new] = RADIAL
-            self.cmd[new] = -_unit_rows(xa[new])
+            self.cmd[new] = -unit_rows(xa[new])
         decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
         if decide.any():
             rows = np.flatnonzero(decide)
@@ -119,7 +120,7 @@ class AnalyticAttacker(Policy):
         mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
         self.mode[rows] = mode
         self.goal[rows] = goal
-        self.cmd[rows] = _unit_rows(goal - xa)
+        self.cmd[rows] = unit_rows(goal - xa)
         self.log_mode[rows, eng] = mode
         self.log_goal[rows, eng] = goal
 
@@ -135,7 +136,7 @@ class AnalyticAttacker(Policy):
         out = np.zeros_like(c)
         if tangent.any():
             _, out[tangent] = capture_table_lookup(
-                capture_table(p), np.arctan2(c[tangent, 1], c[tangent, 0]), p.phi
+                self._table, np.arctan2(c[tangent, 1], c[tangent, 0]), p.phi
             )
         if (~tangent).any():
             out[~tangent], _ = capture_point(p, c[~tangent], r[~tangent])

@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from cone_env.geometry import apollonius_circle, dot2, unit
+from cone_env.geometry import apollonius_circle, dot2, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy
 from cone_env.theory import stackelberg_full, stackelberg_simplified
@@ -50,12 +50,6 @@ def warn_once(params: GameParams, who: str) -> None:
     key = (params.r0, params.rho_a, params.rho_t, params.nu, params.phi, who)
     if key not in _WARNED and params.warn_if_assumptions_fail(who):
         _WARNED.add(key)
-
-
-def _unit_rows(v: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` (n, 2) scaled to unit length; zero rows stay zero."""
-    n = np.sqrt(dot2(v, v))[:, None]
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0.0)
 
 
 class AnalyticDefender(Policy):
@@ -177,7 +171,7 @@ class AnalyticDefender(Policy):
         if m.any():
             x = xd[m]
             r = np.sqrt(dot2(x, x))
-            u[m] = -_unit_rows(x) * np.minimum(r / p.dt, 1.0)[:, None]
+            u[m] = -unit_rows(x) * np.minimum(r / p.dt, 1.0)[:, None]
         return u
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
@@ -191,7 +185,9 @@ class AnalyticDefender(Policy):
         ta0 = np.clip(np.arctan2(xa[rows, 1], xa[rows, 0]), -p.phi, p.phi)
         t0 = time.perf_counter()
         if self.mode == "simplified":
-            res = stackelberg_simplified(p, xd0, ta0, unsensed=True, refine=False, tau_step=p.dt)
+            res = stackelberg_simplified(
+                p, xd0, ta0, unsensed=True, refine=False, tau_step=p.dt, capture_points=False
+            )
         else:
             res = stackelberg_full(p, xd0, ta0, tau_step=p.dt)
         ok, theta = res.capturable, res.theta
@@ -206,7 +202,7 @@ class AnalyticDefender(Policy):
         self.theta_a0[rows] = ta0
         self.theta_rel[rows] = theta
         self.k_eng[rows] = k_eng
-        x_eng = self._engagement_point(ta0, k_eng * p.dt, theta)
+        x_eng = res.x_eng
         via = np.zeros(len(rows), dtype=bool)
         if p.phi > np.pi / 2:  # the paper's rule for non-convex cones
             via = np.abs(np.arctan2(xd0[:, 1], xd0[:, 0]) - ta0) > np.pi
@@ -221,12 +217,6 @@ class AnalyticDefender(Policy):
         self.phase[rows] = np.where(ok, APPROACH, RESTART)
         self.dir_a0[rows] = unit(ta0)
         self.vel[rows] = self._aim(rows, xd0, xa[rows], np.zeros(len(rows), dtype=np.int64))
-
-    def _engagement_point(self, ta0: np.ndarray, tau: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """eq. xaxd_taue: ``(r0 + rho_t - nu tau) u(theta_a0) + rho_a u(theta_a0 + theta)``."""
-        p = self.params
-        a = p.r_out - p.nu * tau
-        return a[..., None] * unit(ta0) + p.rho_a * unit(ta0 + theta)
 
     def _approach(
         self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
@@ -263,7 +253,7 @@ class AnalyticDefender(Policy):
             # first leg: to the centre at the planned speed; arrive exactly on it
             r_d = np.sqrt(dot2(xd[via], xd[via]))[:, None]
             spd = self.speed[rows][via][:, None]
-            u[via] = -_unit_rows(xd[via]) * np.minimum(spd, r_d / p.dt)
+            u[via] = -unit_rows(xd[via]) * np.minimum(spd, r_d / p.dt)
             arrived = r_d[:, 0] <= 1e-9
             self.via_centre[rows[via][arrived]] = False
         n = np.sqrt(dot2(u, u))[:, None]
@@ -289,10 +279,10 @@ class AnalyticDefender(Policy):
         """
         p = self.params
         c, r = apollonius_circle(xa, xd, p.nu)
-        los = _unit_rows(xa - xd)
+        los = unit_rows(xa - xd)
         y = c - self.ac_c0[rows]
         w = (self.ac_r0[rows] + self.epsilon - r)[:, None] * los + p.nu * y
-        u = _unit_rows(w)
+        u = unit_rows(w)
         close = r / p.gamma <= p.capture_radius + (1.0 + p.nu) * p.dt
         return np.where(close[:, None], los, u)
 

@@ -7,6 +7,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from cone_env.geometry import dot2, unit_rows
 from cone_env.policy import Policy
 
 __all__ = [
@@ -19,10 +20,7 @@ __all__ = [
 ]
 
 
-def unit_or_zero(v: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` (n, 2) scaled to unit length; zero rows stay zero."""
-    n = np.sqrt((v * v).sum(1, keepdims=True))
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0.0)
+unit_or_zero = unit_rows  # rows scaled to unit length, zero rows stay zero
 
 
 class PurePursuitDefender(Policy):
@@ -70,7 +68,7 @@ class CenterDefender(Policy):
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         own = self.view(obs).own
-        r = np.sqrt((own * own).sum(1, keepdims=True))
+        r = np.sqrt(dot2(own, own))[:, None]
         # full speed toward the centre, slowing on the last step so as to stop on it
         speed = np.minimum(r / self.params.dt, 1.0)
         return unit_or_zero(-own) * speed

@@ -26,6 +26,7 @@ __all__ = [
     "segment_circle_crossing",
     "slide_in_sector",
     "unit",
+    "unit_rows",
     "wall_frames",
     "wall_sides",
 ]
@@ -57,7 +58,8 @@ def apollonius_circle(xa: np.ndarray, xd: np.ndarray, nu: float) -> tuple[np.nda
     gamma = nu * alpha
     beta = nu * gamma
     centre = alpha * xa - beta * xd
-    radius = gamma * np.linalg.norm(xa - xd, axis=-1)
+    d = xa - xd
+    radius = gamma * np.sqrt(dot2(d, d))
     return centre, radius
 
 
@@ -72,6 +74,11 @@ def wall_frames(phi: float) -> tuple[np.ndarray, np.ndarray]:
     w.flags.writeable = False
     n.flags.writeable = False
     return w, n
+
+
+def unit_rows(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` (..., 2) scaled to unit length; zero rows stay zero."""
+    return v / np.maximum(np.sqrt(dot2(v, v)), 1e-300)[..., None]
 
 
 def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cone_env.geometry import unit
 from cone_env.params import GameParams
 from cone_env.theory._util import (
     GeometryKey,
@@ -51,8 +52,8 @@ class StackelbergResult:
     """(B, 2) AC centre at the engagement (radius gamma rho_a)."""
     value: np.ndarray
     """(B,) min P over the AC ∩ R_E (the max-min value)."""
-    capture_point: np.ndarray
-    """(B, 2) the attacker's best response (eq. capture_point)."""
+    capture_point: np.ndarray | None
+    """(B, 2) the attacker's best response (eq. capture_point); None when not asked for."""
     forced: np.ndarray
     """(B,) bool: no candidate was reachable, the least-infeasible one was taken (``force``)."""
 
@@ -65,6 +66,10 @@ class _TangentCandidates:
     phi_eng: np.ndarray  # (n,) >= 0 (angle of the engagement point for +theta)
     psi_rel: np.ndarray  # (n,) angle of x_C for +theta (<= 0)
     escape_ok: bool  # the escape condition holds on the whole tangent set
+    ex: np.ndarray  # (n,) engagement point for +theta, attacker's entry direction along +x
+    ey: np.ndarray  # (n,)
+    dx: np.ndarray  # (n,) rho_a u(theta): from the attacker to the engagement point
+    dy: np.ndarray  # (n,)
 
 
 @functools.lru_cache(maxsize=64)
@@ -89,7 +94,18 @@ def _tangent_candidates(key: GeometryKey, n: int, tau_step: float = 0.0) -> _Tan
     psi_rel = np.arctan2(-br * np.sin(theta), a - br * np.cos(theta))
     # tangent AC: max |x| over AC <= |x_C| + r_C = r0 + 2 gamma rho_a (Remark capturecone)
     escape_ok = params.capture_cone_radius <= params.r_out + length_tol(params)
-    return _TangentCandidates(tau, theta, np.hypot(x, y), np.arctan2(y, x), psi_rel, escape_ok)
+    return _TangentCandidates(
+        tau,
+        theta,
+        np.hypot(x, y),
+        np.arctan2(y, x),
+        psi_rel,
+        escape_ok,
+        x,
+        y,
+        params.rho_a * np.cos(theta),
+        y,
+    )
 
 
 def _candidates(params: GameParams, n: int, tau_step: float | None) -> _TangentCandidates:
@@ -154,6 +170,7 @@ def stackelberg_simplified(
     force: bool = False,
     unsensed: bool = False,
     tau_step: float | None = None,
+    capture_points: bool = True,
 ) -> StackelbergResult:
     """Defender's max-min engagement over the simplified capturable set (eq. stackelberg2).
 
@@ -169,6 +186,8 @@ def stackelberg_simplified(
     but it fails for engagement points behind the attacker). ``tau_step``: take instead
     every tangent engagement at a multiple of it (a simulation's ``dt``), so that the
     chosen circle is exactly tangent at a time the simulation visits.
+    ``capture_points=False`` skips the attacker's best responses (``capture_point`` is
+    then None), for a defender that only needs its own plan.
     """
     check_choice("engagement", engagement, ENGAGEMENTS)
     xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
@@ -177,25 +196,48 @@ def stackelberg_simplified(
     cand = _candidates(params, n_candidates, tau_step)
     table = capture_table(params, engagement, lemma3, nonconvex)
     tol = length_tol(params)
-    r = hypot2(xd)[:, None, None]
-    th_d = np.arctan2(xd[:, 1], xd[:, 0])[:, None, None]
-    # sign axis: index 0 = the defender's side of the attacker
-    side = np.where(th_d[:, 0, 0] - ta >= 0.0, 1.0, -1.0)
-    sgn = np.stack((side, -side), axis=-1)[:, None, :]  # (B, 1, 2)
-    ta3 = ta[:, None, None]
-    ang_eng = ta3 + sgn * cand.phi_eng[None, :, None]  # (B, n, 2)
-    r_eng = cand.r_eng[None, :, None]
-    tau = cand.tau[None, :, None]
-    deficit = _reach_deficit(params, r, th_d, ta3, r_eng, ang_eng, tau, nonconvex)
-    in_cone = np.abs(ang_eng) <= params.phi + 1e-12
-    psi = ta3 + sgn * cand.psi_rel[None, :, None]
-    abs_psi = np.abs(psi)
-    value = uniform_interp(abs_psi, 0.0, table.psi[1] - table.psi[0], table.value)
-    ok = in_cone & (abs_psi <= table.psi_max)
-    if not cand.escape_ok:
-        ok = ok & _tangent_escape_exact(params, cand, ta3, sgn)
-    if unsensed:
-        ok = ok & _approach_unsensed_grid(params, xd, ta3, sgn, cand, r_eng, ang_eng, tau)
+    # Work in the attacker's frame (entry direction along +x), where the candidates are
+    # fixed points; arrays are (B, n) per sign of theta, the sign axis last.
+    cos_a, sin_a = np.cos(ta), np.sin(ta)
+    xr = (cos_a * xd[:, 0] + sin_a * xd[:, 1])[:, None]
+    yr = (cos_a * xd[:, 1] - sin_a * xd[:, 0])[:, None]
+    th_d = np.arctan2(xd[:, 1], xd[:, 0])
+    side = np.where(th_d - ta >= 0.0, 1.0, -1.0)  # sign index 0: the defender's side
+    far = np.abs(th_d - ta) > math.pi  # the non-convex rule (only when phi > pi/2)
+    start_ok = np.hypot(xr[:, 0] - params.r_out, yr[:, 0]) >= params.rho_a - tol
+    step = table.psi[1] - table.psi[0]
+    parts = []
+    for sg in (side, -side):
+        sg = sg[:, None]
+        ddx = cand.ex - xr
+        ddy = sg * cand.ey - yr
+        deficit = np.sqrt(ddx * ddx + ddy * ddy) - cand.tau
+        if params.phi > math.pi / 2:
+            via = cand.r_eng + np.hypot(xr, yr) - cand.tau
+            if nonconvex == "geodesic":
+                far_c = np.abs(th_d[:, None] - (ta[:, None] + sg * cand.phi_eng)) > math.pi
+                deficit = np.where(far_c, via, deficit)
+            elif nonconvex == "cap":
+                deficit = np.where(far[:, None], np.inf, deficit)
+            else:
+                deficit = np.where(far[:, None], via, deficit)
+        abs_psi = np.abs(ta[:, None] + sg * cand.psi_rel)
+        value = uniform_interp(abs_psi, 0.0, step, table.value)
+        ok = (np.abs(ta[:, None] + sg * cand.phi_eng) <= params.phi + 1e-12) & (
+            abs_psi <= table.psi_max
+        )
+        if not cand.escape_ok:
+            ok &= _tangent_escape_exact(params, cand, ta, sg)
+        if unsensed:
+            # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex in
+            # t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
+            # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
+            rate = cand.dx * (ddx / cand.tau + params.nu) + sg * cand.dy * (ddy / cand.tau)
+            ok &= (rate <= tol) & start_ok[:, None]
+        parts.append((value, ok, deficit))
+    value = np.stack([q[0] for q in parts], axis=-1)  # (B, n, 2)
+    ok = np.stack([q[1] for q in parts], axis=-1)
+    deficit = np.stack([q[2] for q in parts], axis=-1)
     feasible = ok & (deficit <= tol)
     capturable = feasible.reshape(B, -1).any(axis=1)
     v = np.where(feasible, value, -np.inf).reshape(B, -1)
@@ -210,34 +252,42 @@ def stackelberg_simplified(
             forced = need
     best = v.max(axis=1, keepdims=True)
     pick = np.argmax(v >= best - TIE_TOL, axis=1)
-    k, s = np.divmod(pick, 2)
+    k, s_idx = np.divmod(pick, 2)
     rows = np.arange(B)
     chosen = capturable | forced
-    sg = sgn[rows, 0, s]
+    sg = np.where(s_idx == 0, side, -side)
     th = sg * cand.theta[k]
     tau_c = cand.tau[k]
     a = params.r_out - params.nu * tau_c
-    xa = a[:, None] * np.stack((np.cos(ta), np.sin(ta)), axis=-1)
-    e = np.stack((np.cos(ta + th), np.sin(ta + th)), axis=-1)
+    xa = a[:, None] * unit(ta)
+    e = unit(ta + th)
     x_eng = xa + params.rho_a * e
     xc = xa - params.beta * params.rho_a * e
-    val = value[rows, k, s]
-    if refine:
-        cp, val_exact = capture_point(
-            params, xc, params.ac_radius, engagement=engagement, lemma3=lemma3, nonconvex=nonconvex
-        )
-        val = np.where(np.isfinite(val_exact), val_exact, val)
-    else:
-        _, cp = capture_table_lookup(table, psi[rows, k, s], params.phi)
-    z = np.zeros(B)
+    val = value[rows, k, s_idx]
+    cp = None
+    if capture_points:
+        if refine:
+            cp, val_exact = capture_point(
+                params,
+                xc,
+                params.ac_radius,
+                engagement=engagement,
+                lemma3=lemma3,
+                nonconvex=nonconvex,
+            )
+            val = np.where(np.isfinite(val_exact), val_exact, val)
+        else:
+            _, cp = capture_table_lookup(table, ta + sg * cand.psi_rel[k], params.phi)
     th = np.where(chosen, th, 0.0)
     tau_c = np.where(chosen, tau_c, 0.0)
     x_eng = np.where(chosen[:, None], x_eng, xd)
     xc = np.where(chosen[:, None], xc, xd)
-    val = np.where(chosen, val, z)
-    cp = np.where(chosen[:, None], cp, 0.0)
+    val = np.where(chosen, val, 0.0)
     mirror = np.array([1.0, -1.0])
     fl = flip[:, None]
+    if cp is not None:
+        cp = np.where(chosen[:, None], cp, 0.0)
+        cp = np.where(fl, cp * mirror, cp)
     return StackelbergResult(
         capturable=capturable,
         tau=tau_c,
@@ -245,30 +295,20 @@ def stackelberg_simplified(
         x_eng=np.where(fl, x_eng * mirror, x_eng),
         ac_centre=np.where(fl, xc * mirror, xc),
         value=val,
-        capture_point=np.where(fl, cp * mirror, cp),
+        capture_point=cp,
         forced=forced,
     )
 
 
-def _approach_unsensed_grid(params, xd, ta3, sgn, cand, r_eng, ang_eng, tau):
-    """Vectorised :func:`approach_unsensed` over the (B, n, 2) candidate grid."""
-    ux, uy = np.cos(ta3), np.sin(ta3)
-    th = ta3 + sgn * cand.theta[None, :, None]
-    dx, dy = params.rho_a * np.cos(th), params.rho_a * np.sin(th)
-    ex, ey = r_eng * np.cos(ang_eng), r_eng * np.sin(ang_eng)
-    vx = (ex - xd[:, 0, None, None]) / tau + params.nu * ux
-    vy = (ey - xd[:, 1, None, None]) / tau + params.nu * uy
-    start = np.hypot(xd[:, 0] - params.r_out * ux[:, 0, 0], xd[:, 1] - params.r_out * uy[:, 0, 0])
-    tol = length_tol(params)
-    return (dx * vx + dy * vy <= tol) & (start >= params.rho_a - tol)[:, None, None]
-
-
-def _tangent_escape_exact(params, cand, ta3, sgn):
-    """Exact escape test of every tangent candidate (only needed when rho_t < 2 gamma rho_a)."""
-    a = params.r_out - params.nu * cand.tau[None, :, None]
-    th = ta3 + sgn * cand.theta[None, :, None]
-    xa = a[..., None] * np.stack((np.cos(ta3), np.sin(ta3)), axis=-1)
-    xc = xa - params.beta * params.rho_a * np.stack((np.cos(th), np.sin(th)), axis=-1)
+def _tangent_escape_exact(
+    params: GameParams, cand: _TangentCandidates, ta: np.ndarray, sg: np.ndarray
+) -> np.ndarray:
+    """Exact escape test of every tangent candidate (B, n) for one sign (only needed when
+    rho_t < 2 gamma rho_a)."""
+    a = params.r_out - params.nu * cand.tau
+    th = ta[:, None] + sg * cand.theta
+    xa = a[..., None] * unit(ta)[:, None, :]
+    xc = xa - params.beta * params.rho_a * unit(th)
     return escape_margin_exact(params, xc, params.ac_radius) >= -length_tol(params)
 
 
