@@ -283,6 +283,17 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
 
+class _OrderEnforcingWrapper(wrappers.OrderEnforcingWrapper):
+    """PettingZoo's order-enforcing wrapper with a direct ``last``: the inherited one
+    reads six attributes through two levels of ``__getattr__``, which cost more than
+    the whole world step. Same checks, same results."""
+
+    def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if not self._has_reset:
+            raise AttributeError("agent_selection cannot be accessed before reset")
+        return self.env.last(observe)
+
+
 def env(**kwargs: Any) -> AECEnv:
     """The AEC env with PettingZoo's order-enforcing wrapper.
 
@@ -291,7 +302,7 @@ def env(**kwargs: Any) -> AECEnv:
     change its direction, while the game defines such a command to act as its
     unit direction.
     """
-    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+    return _OrderEnforcingWrapper(raw_env(**kwargs))
 
 
 def parallel_env(**kwargs: Any) -> ConeDefenseParallelEnv:
