@@ -13,9 +13,10 @@ Per engagement (paper sections Game Analysis to Game Progression):
 2. **Approach** in a straight line at the constant speed that reaches the
    engagement point at the planned time, aiming each step at the point implied
    by the attacker's *observed* position (identical to the plan against a
-   radial attacker, robust against others). In a non-convex cone, when the
-   separation exceeds pi, the approach goes through the centre ("Non-Convex
-   Conic Problem").
+   radial attacker, robust against others). In a non-convex cone an approach
+   whose straight line would cross the excluded wedge goes through the centre:
+   the paper's "Non-Convex Conic Problem" rule, applied to the engagement point
+   rather than the attacker's entry angle (the shortest path in the cone).
 3. **Pursue** from the first step the attacker senses it (or the planned time)
    with the Apollonius pursuit law of Lemma 1 (eq. pursuit), built on the AC of
    that moment.
@@ -48,7 +49,8 @@ _WARNED: set[tuple[float, float, float, float, float, str]] = set()
 def warn_once(params: GameParams, who: str) -> None:
     """Warn once per game geometry and agent that the paper's assumptions fail."""
     key = (params.r0, params.rho_a, params.rho_t, params.nu, params.phi, who)
-    if key not in _WARNED and params.warn_if_assumptions_fail(who):
+    # stacklevel 3: past this function and the agent's __init__, to whoever built it
+    if key not in _WARNED and params.warn_if_assumptions_fail(who, stacklevel=3):
         _WARNED.add(key)
 
 
@@ -94,7 +96,6 @@ class AnalyticDefender(Policy):
         self.k_eng = np.zeros(b, dtype=np.int64)  # planned engagement step
         self.theta_rel = np.zeros(b)
         self.theta_a0 = np.zeros(b)
-        self.speed = np.zeros(b)
         self.via_centre = np.zeros(b, dtype=bool)
         self.ac_c0 = np.zeros((b, 2))
         self.ac_r0 = np.zeros(b)
@@ -184,13 +185,23 @@ class AnalyticDefender(Policy):
         xd0 = xd[rows]
         ta0 = np.clip(np.arctan2(xa[rows, 1], xa[rows, 0]), -p.phi, p.phi)
         t0 = time.perf_counter()
+        # discrete-time slack: stopping on the centre costs up to a step; an aim a hair
+        # inside the sensing circle must not be reached a step early
+        kw = {
+            "unsensed": True,
+            "via_centre_slack": p.dt,
+            "sense_margin": 2.0 * _AIM_INSIDE * p.rho_a**2 / p.dt,
+            # in a non-convex cone, reach by the true shortest path: straight if the
+            # segment stays in the cone, else through the centre
+            "nonconvex": "geodesic",
+        }
         if self.mode == "simplified":
             res = stackelberg_simplified(
-                p, xd0, ta0, unsensed=True, refine=False, tau_step=p.dt, capture_points=False
+                p, xd0, ta0, refine=False, tau_step=p.dt, capture_points=False, **kw
             )
         else:
             res = stackelberg_full(p, xd0, ta0, tau_step=p.dt)
-        ok, theta = res.capturable, res.theta
+        ok, theta, x_eng = res.capturable, res.theta, res.x_eng
         k_eng = np.maximum(np.rint(res.tau / p.dt).astype(np.int64), 1)
         self.planning_time_s += time.perf_counter() - t0
         self.plans += len(rows)
@@ -202,17 +213,12 @@ class AnalyticDefender(Policy):
         self.theta_a0[rows] = ta0
         self.theta_rel[rows] = theta
         self.k_eng[rows] = k_eng
-        x_eng = res.x_eng
         via = np.zeros(len(rows), dtype=bool)
-        if p.phi > np.pi / 2:  # the paper's rule for non-convex cones
-            via = np.abs(np.arctan2(xd0[:, 1], xd0[:, 0]) - ta0) > np.pi
-        length = np.where(
-            via,
-            np.sqrt(dot2(xd0, xd0)) + np.sqrt(dot2(x_eng, x_eng)),
-            np.sqrt(dot2(x_eng - xd0, x_eng - xd0)),
-        )
-        tau = np.maximum(k_eng * p.dt, p.dt)
-        self.speed[rows] = np.minimum(length / tau, 1.0)
+        if p.phi > np.pi / 2:  # a straight path that would leave the cone goes via the centre
+            # (at the centre itself every path is straight, whatever the sign of zero)
+            ang_eng = np.arctan2(x_eng[:, 1], x_eng[:, 0])
+            ang_d = np.arctan2(xd0[:, 1], xd0[:, 0])
+            via = (np.abs(ang_d - ang_eng) > np.pi) & (dot2(xd0, xd0) > 1e-18)
         self.via_centre[rows] = via
         self.phase[rows] = np.where(ok, APPROACH, RESTART)
         self.dir_a0[rows] = unit(ta0)
@@ -222,8 +228,8 @@ class AnalyticDefender(Policy):
         self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
     ) -> np.ndarray:
         """The planned constant velocity while the attacker keeps to its predicted
-        radial path; re-aimed (:meth:`_aim`) when it strays or on the legs of a
-        path through the centre."""
+        radial path; re-aimed (:meth:`_aim`) when it strays, and on a path through
+        the centre at each leg."""
         p = self.params
         u = self.vel[rows]
         pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0[rows]
@@ -235,8 +241,14 @@ class AnalyticDefender(Policy):
 
     def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Velocity that reaches the engagement point implied by the attacker's
-        observed position at the planned step."""
+        observed position at the planned step (the stored ``vel`` is updated)."""
         p = self.params
+        via = self.via_centre[rows]
+        if via.any():
+            # a path through the centre: its first leg ends when the centre is reached
+            done = via & (dot2(xd, xd) <= 1e-18)
+            self.via_centre[rows[done]] = False
+            via &= ~done
         remaining = np.maximum(self.k_eng[rows] - k, 1) * p.dt
         # where the attacker will be at the engagement if it keeps moving radially
         r_a = np.sqrt(dot2(xa, xa))[:, None]
@@ -248,16 +260,15 @@ class AnalyticDefender(Policy):
             self.theta_a0[rows] + self.theta_rel[rows]
         )
         u = (target - xd) / remaining[:, None]
-        via = self.via_centre[rows]
         if via.any():
-            # first leg: to the centre at the planned speed; arrive exactly on it
+            # first leg: to the centre at full speed (time saved there is slack for the
+            # second leg), landing exactly on it
             r_d = np.sqrt(dot2(xd[via], xd[via]))[:, None]
-            spd = self.speed[rows][via][:, None]
-            u[via] = -unit_rows(xd[via]) * np.minimum(spd, r_d / p.dt)
-            arrived = r_d[:, 0] <= 1e-9
-            self.via_centre[rows[via][arrived]] = False
+            u[via] = -unit_rows(xd[via]) * np.minimum(1.0, r_d / p.dt)
         n = np.sqrt(dot2(u, u))[:, None]
-        return np.where(n > 1.0, u / np.maximum(n, 1e-300), u)
+        u = np.where(n > 1.0, u / np.maximum(n, 1e-300), u)
+        self.vel[rows] = u
+        return u
 
     def _start_pursuit(
         self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray, eng: np.ndarray

@@ -26,7 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cone_env.geometry import _crossing, clamp_to_disc, dot2, slide_in_sector, wall_sides
+from cone_env.geometry import (
+    APEX_RADIUS,
+    _crossing,
+    clamp_to_disc,
+    dot2,
+    slide_in_sector,
+    wall_sides,
+)
 from cone_env.params import GameParams
 
 __all__ = [
@@ -194,6 +201,7 @@ class BatchGame:
         self._max_steps = params.max_engagement_steps
         self._r_out = params.r_out
         self._r_out2 = params.r_out**2
+        self._apex = APEX_RADIUS * params.r_out
         self._rho_a2 = params.rho_a**2
         self._obs_scale = 1.0 / params.r_out
         self._t_scale = params.dt / params.max_engagement_time
@@ -373,7 +381,9 @@ class BatchGame:
         if m:
             a0 = p0[:, rows]
             # both players slide along the walls; the defender also along the outer arc
-            a1 = slide_in_sector(a0.reshape(2 * m, 2), q[:, rows].reshape(2 * m, 2), p.phi)
+            a1 = slide_in_sector(
+                a0.reshape(2 * m, 2), q[:, rows].reshape(2 * m, 2), p.phi, self._apex
+            )
             a1 = a1.reshape(2, m, 2)
             a1[0] = clamp_to_disc(a1[0], self._r_out)
             q[:, rows] = a1

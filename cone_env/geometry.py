@@ -33,6 +33,9 @@ __all__ = [
 
 _EPS = 1e-12
 _ON_WALL = 1e-9  # distance within which a point counts as on a wall line
+APEX_RADIUS = 1e-6
+"""Radius of the rounded apex, relative to ``r0 + rho_t``: moves that cross a wall this
+close to the apex pass round it. Far below a step, above float32 rounding of positions."""
 
 
 def unit(theta: np.ndarray | float) -> np.ndarray:
@@ -120,7 +123,7 @@ def in_environment(x: np.ndarray, params: GameParams, tol: float = 1e-9) -> np.n
     return (np.linalg.norm(x, axis=-1) <= params.r_out + tol) & in_sector(x, params.phi, tol)
 
 
-def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
+def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_WALL) -> np.ndarray:
     """End point of the move ``p -> q`` (both ``(B, 2)``, ``p`` in the sector) when
     the side walls are impenetrable: motion into a wall slides along it.
 
@@ -130,7 +133,9 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
     catches a move that would tunnel through the thin forbidden wedge of a
     non-convex cone. A final projection onto the nearer wall ray keeps every
     result inside the sector (it matters only for moves through the apex).
-    Only the rows whose move crosses a wall line are touched.
+    Only the rows whose move crosses a wall line are touched. ``apex``: a wall
+    crossing closer than this to the apex passes round it (the corner is rounded),
+    so a player that reached the apex up to rounding can turn round it.
     """
     sp = wall_sides(p, phi)
     sq = wall_sides(q, phi)
@@ -140,11 +145,11 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
         return q
     rows = np.flatnonzero(cross)
     q = q.copy()
-    q[rows] = _slide_rows(p[rows], q[rows], phi)
+    q[rows] = _slide_rows(p[rows], q[rows], phi, apex)
     return q
 
 
-def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
+def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float, apex: float) -> np.ndarray:
     """:func:`slide_in_sector` for rows whose move crosses a wall line.
 
     Elementwise arithmetic only (no BLAS products), so a row's result does not
@@ -164,7 +169,7 @@ def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float) -> np.ndarray:
     s_hit = hit_x * w[:, 0] + hit_y * w[:, 1]  # coordinate along each wall ray
     # only the rays, not their extensions; a crossing at the apex itself blocks
     # nothing unless the move ends outside, which the projection below handles
-    lam = np.where(s_hit > _ON_WALL, lam, np.inf)
+    lam = np.where(s_hit > apex, lam, np.inf)
     k = np.argmin(lam, axis=1)
     wall = np.isfinite(lam[np.arange(len(k)), k])
     if wall.any():
@@ -190,7 +195,9 @@ def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
 def project_to_environment(p: np.ndarray, q: np.ndarray, params: GameParams) -> np.ndarray:
     """Defender motion ``p -> q`` kept in ``R_E``: slide along the walls, then along
     the outer arc (radial projection, which is sliding for small steps)."""
-    return clamp_to_disc(slide_in_sector(p, q, params.phi), params.r_out)
+    return clamp_to_disc(
+        slide_in_sector(p, q, params.phi, APEX_RADIUS * params.r_out), params.r_out
+    )
 
 
 def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:

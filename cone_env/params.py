@@ -184,8 +184,9 @@ class GameParams:
             margin2=m2,
         )
 
-    def warn_if_assumptions_fail(self, who: str) -> bool:
-        """Warn (once per call site) that ``who``'s guarantees need the paper's assumptions."""
+    def warn_if_assumptions_fail(self, who: str, stacklevel: int = 2) -> bool:
+        """Warn that ``who``'s guarantees need the paper's assumptions, if they fail
+        (``stacklevel`` as for :func:`warnings.warn`, counted from the caller)."""
         a = self.assumptions()
         if a.all_hold:
             return False
@@ -197,11 +198,12 @@ class GameParams:
             )
             if not ok
         ]
+        verb = "does" if len(broken) == 1 else "do"
         warnings.warn(
-            f"{who}: {' and '.join(broken)} of the paper do not hold for {self.short()}; "
+            f"{who}: {' and '.join(broken)} of the paper {verb} not hold for {self.short()}; "
             "its capture guarantees do not apply (the game still runs).",
             UserWarning,
-            stacklevel=3,
+            stacklevel=stacklevel + 1,
         )
         return True
 

@@ -191,7 +191,7 @@ def _registry() -> dict[str, Callable[[GameParams, str], Policy]]:
     }
 
 
-def make_policy(spec: str | Policy, role: str, params: GameParams) -> Policy:
+def make_policy(spec: str | Path | Policy, role: str, params: GameParams) -> Policy:
     """A policy from a name in ``POLICY_NAMES``, an SB3 model path, or a Policy."""
     if isinstance(spec, Policy):
         if spec.role != role:
@@ -199,6 +199,12 @@ def make_policy(spec: str | Policy, role: str, params: GameParams) -> Policy:
         return spec
     if role not in ROLES:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    if not isinstance(spec, (str, Path)):
+        raise ValueError(
+            f"policy must be a name ({', '.join(POLICY_NAMES)}), the path of an SB3 model "
+            f"or a Policy, got {spec!r}"
+        )
+    spec = str(spec)
     reg = _registry()
     if spec in reg:
         return reg[spec](params, role)

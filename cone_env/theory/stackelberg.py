@@ -22,6 +22,7 @@ from cone_env.theory._util import (
     params_from_key,
     rot,
     uniform_interp,
+    wrap,
 )
 from cone_env.theory.capture import capture_point, capture_table, capture_table_lookup
 from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact, tangent_theta
@@ -79,7 +80,7 @@ def _tangent_candidates(key: GeometryKey, n: int, tau_step: float = 0.0) -> _Tan
     params = params_from_key(key)
     if tau_step > 0.0:
         k = np.arange(
-            math.ceil(max(params.tau1, 0.0) / tau_step - 1e-9),
+            max(math.ceil(params.tau1 / tau_step - 1e-9), 1),  # not tau = 0
             math.floor(params.tau2 / tau_step + 1e-9) + 1,
         )
         tau = k * tau_step
@@ -171,6 +172,8 @@ def stackelberg_simplified(
     unsensed: bool = False,
     tau_step: float | None = None,
     capture_points: bool = True,
+    via_centre_slack: float = 0.0,
+    sense_margin: float = 0.0,
 ) -> StackelbergResult:
     """Defender's max-min engagement over the simplified capturable set (eq. stackelberg2).
 
@@ -187,13 +190,22 @@ def stackelberg_simplified(
     every tangent engagement at a multiple of it (a simulation's ``dt``), so that the
     chosen circle is exactly tangent at a time the simulation visits.
     ``capture_points=False`` skips the attacker's best responses (``capture_point`` is
-    then None), for a defender that only needs its own plan.
+    then None), for a defender that only needs its own plan. For a defender moving in
+    discrete steps: ``via_centre_slack`` is extra path length a path through the centre
+    must leave (stopping on the centre costs up to a step), ``sense_margin`` how fast
+    (``d . d'``, lengths^2/time) the approach must still close on the sensing circle at
+    the engagement, so that an aim a hair inside it is not sensed a step early.
     """
     check_choice("engagement", engagement, ENGAGEMENTS)
     xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
     B = xd0.shape[0]
     xd, ta, flip = _canonical(xd0, theta_a0)
     cand = _candidates(params, n_candidates, tau_step)
+    if cand.tau.size == 0:  # a step grid that holds no tangent engagement at all
+        z, zb, pts = np.zeros(B), np.zeros(B, dtype=bool), np.zeros((B, 2))
+        return StackelbergResult(
+            zb, z, z, xd0.copy(), xd0.copy(), z, pts if capture_points else None, zb
+        )
     table = capture_table(params, engagement, lemma3, nonconvex)
     tol = length_tol(params)
     # Work in the attacker's frame (entry direction along +x), where the candidates are
@@ -213,7 +225,7 @@ def stackelberg_simplified(
         ddy = sg * cand.ey - yr
         deficit = np.sqrt(ddx * ddx + ddy * ddy) - cand.tau
         if params.phi > math.pi / 2:
-            via = cand.r_eng + np.hypot(xr, yr) - cand.tau
+            via = cand.r_eng + np.hypot(xr, yr) + via_centre_slack - cand.tau
             if nonconvex == "geodesic":
                 far_c = np.abs(th_d[:, None] - (ta[:, None] + sg * cand.phi_eng)) > math.pi
                 deficit = np.where(far_c, via, deficit)
@@ -221,7 +233,7 @@ def stackelberg_simplified(
                 deficit = np.where(far[:, None], np.inf, deficit)
             else:
                 deficit = np.where(far[:, None], via, deficit)
-        abs_psi = np.abs(ta[:, None] + sg * cand.psi_rel)
+        abs_psi = np.abs(wrap(ta[:, None] + sg * cand.psi_rel))  # wide cones: |psi| may pass pi
         value = uniform_interp(abs_psi, 0.0, step, table.value)
         ok = (np.abs(ta[:, None] + sg * cand.phi_eng) <= params.phi + 1e-12) & (
             abs_psi <= table.psi_max
@@ -232,8 +244,9 @@ def stackelberg_simplified(
             # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex in
             # t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
             # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
-            rate = cand.dx * (ddx / cand.tau + params.nu) + sg * cand.dy * (ddy / cand.tau)
-            ok &= (rate <= tol) & start_ok[:, None]
+            t = np.maximum(cand.tau, 1e-12)  # tau = 0 (tau1* < 0) is reachable only in place
+            rate = cand.dx * (ddx / t + params.nu) + sg * cand.dy * (ddy / t)
+            ok &= (rate <= tol - sense_margin) & start_ok[:, None]
         parts.append((value, ok, deficit))
     value = np.stack([q[0] for q in parts], axis=-1)  # (B, n, 2)
     ok = np.stack([q[1] for q in parts], axis=-1)
@@ -277,7 +290,7 @@ def stackelberg_simplified(
             )
             val = np.where(np.isfinite(val_exact), val_exact, val)
         else:
-            _, cp = capture_table_lookup(table, ta + sg * cand.psi_rel[k], params.phi)
+            _, cp = capture_table_lookup(table, wrap(ta + sg * cand.psi_rel[k]), params.phi)
     th = np.where(chosen, th, 0.0)
     tau_c = np.where(chosen, tau_c, 0.0)
     x_eng = np.where(chosen[:, None], x_eng, xd)
