@@ -15,6 +15,8 @@ the sin^2 rewritings (eq. critical_theta ... critical_theta_guard').
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from cone_env.geometry import apollonius_circle, unit
@@ -237,6 +239,32 @@ def _wall_sign(xc: np.ndarray) -> np.ndarray:
     return np.where(xc[..., 1] >= 0.0, 1.0, -1.0)
 
 
+def _closed_form(
+    params: GameParams,
+    tau: np.ndarray | float,
+    theta: np.ndarray | float,
+    theta_a0: np.ndarray | float,
+    form: str,
+    inside_test: Callable[[np.ndarray, float], np.ndarray],
+    wall_test: Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray],
+) -> np.ndarray:
+    """The shape both closed forms share: the inside-angle test on ``|x_C|^2`` (as
+    ``sin^2`` rewritings do) where ``|angle x_C| <= Phi``, the wall-corner test elsewhere."""
+    check_choice("form", form, CLOSED_FORMS)
+    tau, theta, theta_a0 = np.broadcast_arrays(
+        as_array("tau", tau), as_array("theta", theta), as_array("theta_a0", theta_a0)
+    )
+    a = params.r_out - params.nu * tau
+    lhs = _xc_sq(params, a, theta)  # = (a - beta rho_a)^2 + 4 a beta rho_a sin^2(theta/2)
+    tol = length_tol(params) * params.r_out
+    inside = inside_test(lhs, tol)
+    if form == "inside":
+        return inside
+    _, _, xc = engagement_configuration(params, tau, theta, theta_a0)
+    beyond = np.abs(np.arctan2(xc[..., 1], xc[..., 0])) > params.phi
+    return np.where(beyond, wall_test(lhs, (tau, theta, theta_a0), _wall_sign(xc), tol), inside)
+
+
 def guard_condition(
     params: GameParams,
     tau: np.ndarray | float,
@@ -246,21 +274,12 @@ def guard_condition(
 ) -> np.ndarray:
     """Guard test in closed form: eq. critical_theta if ``|angle x_C| <= Phi``, else
     eq. critical_theta' (or only eq. critical_theta when ``form='inside'``)."""
-    check_choice("form", form, CLOSED_FORMS)
-    tau, theta, theta_a0 = np.broadcast_arrays(
-        as_array("tau", tau), as_array("theta", theta), as_array("theta_a0", theta_a0)
-    )
-    a = params.r_out - params.nu * tau
-    lhs = _xc_sq(params, a, theta)  # = (a - beta rho_a)^2 + 4 a beta rho_a sin^2(theta/2)
-    tol = length_tol(params) * params.r_out
-    inside = lhs >= (params.r0 + params.ac_radius) ** 2 - tol
-    if form == "inside":
-        return inside
-    _, _, xc = engagement_configuration(params, tau, theta, theta_a0)
-    beyond = np.abs(np.arctan2(xc[..., 1], xc[..., 0])) > params.phi
-    m = m_guard(params, tau, theta, theta_a0, _wall_sign(xc), form)
-    wall = lhs >= m - tol
-    return np.where(beyond, wall, inside)
+
+    def wall(lhs: np.ndarray, args: tuple, sign: np.ndarray, tol: float) -> np.ndarray:
+        return lhs >= m_guard(params, *args, sign, form) - tol
+
+    c2 = (params.r0 + params.ac_radius) ** 2
+    return _closed_form(params, tau, theta, theta_a0, form, lambda lhs, tol: lhs >= c2 - tol, wall)
 
 
 def escape_condition(
@@ -273,22 +292,21 @@ def escape_condition(
     """Escape-prevention test in closed form: eq. critical_theta_guard if ``|angle x_C| <= Phi``,
     else eq. critical_theta_guard' (``'paper'``: corner inside the AC, as printed;
     ``'corrected'``: corner outside it)."""
-    check_choice("form", form, CLOSED_FORMS)
-    tau, theta, theta_a0 = np.broadcast_arrays(
-        as_array("tau", tau), as_array("theta", theta), as_array("theta_a0", theta_a0)
-    )
-    a = params.r_out - params.nu * tau
-    lhs = _xc_sq(params, a, theta)
-    tol = length_tol(params) * params.r_out
+
+    def wall(lhs: np.ndarray, args: tuple, sign: np.ndarray, tol: float) -> np.ndarray:
+        m = m_hat_escape(params, *args, sign, form)
+        return (lhs <= m + tol) if form == "paper" else (lhs >= m - tol)
+
     lim = params.r_out - params.ac_radius
-    inside = (lhs <= lim * lim + tol) & (lim >= 0.0)
-    if form == "inside":
-        return inside
-    _, _, xc = engagement_configuration(params, tau, theta, theta_a0)
-    beyond = np.abs(np.arctan2(xc[..., 1], xc[..., 0])) > params.phi
-    m = m_hat_escape(params, tau, theta, theta_a0, _wall_sign(xc), form)
-    wall = (lhs <= m + tol) if form == "paper" else (lhs >= m - tol)
-    return np.where(beyond, wall, inside)
+    return _closed_form(
+        params,
+        tau,
+        theta,
+        theta_a0,
+        form,
+        lambda lhs, tol: (lhs <= lim * lim + tol) & (lim >= 0.0),
+        wall,
+    )
 
 
 def in_engagement_set(
