@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo paper test lint bench clean
+.PHONY: setup demo test lint bench clean
 
 setup: $(STAMP)
 
@@ -14,14 +14,17 @@ setup: $(STAMP)
 # build. Elsewhere the same version comes from PyTorch's CPU index.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
+	-$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/pip install -q "torch==2.13.0+cpu" || \
 	  $(BIN)/pip install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
 	$(BIN)/pip install -q -e ".[all]"
 	touch $(STAMP)
 
+# the paper's experiments at 30 trials per run (a few minutes on 2 cores); the full
+# size of the paper is `$(BIN)/cone-eval paper --out results/paper-full --workers 2`
 demo: setup
-	$(BIN)/cone-eval paper --out results/paper --trials 100 --attackers 200
+	$(BIN)/cone-eval paper --out results/paper --trials 30 --attackers 200 --workers 2
+	@echo "results: results/paper/REPORT.md, results/paper/summary.json, results/paper/*.png"
 
 test: setup
 	$(BIN)/ruff check .
