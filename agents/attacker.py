@@ -87,18 +87,18 @@ class AnalyticAttacker(Policy):
         xa = o[:, 0:2] * p.r_out
         k = np.rint(o[:, 5] * self._steps_per_unit_time)
         new = k == 0
-        if new.any():
+        if np.count_nonzero(new):
             self.mode[new] = RADIAL
             self.cmd[new] = -unit_rows(xa[new])
         decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
-        if decide.any():
+        if np.count_nonzero(decide):
             rows = np.flatnonzero(decide)
             n = p.num_attackers
             eng = np.clip(n - np.rint(o[rows, 6] * n), 0, n - 1).astype(np.int64)
             self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng)
         u = self.cmd.copy()
         hold = self.mode == CAPTURE
-        if hold.any():
+        if np.count_nonzero(hold):
             # capture points are reached and held: slow down on the last step
             to_goal = self.goal[hold] - xa[hold]
             u[hold] *= np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)[:, None]

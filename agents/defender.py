@@ -140,20 +140,20 @@ class AnalyticDefender(Policy):
         active = o[:, 4] > 0.5
         # steps into the engagement (float32 cannot hold the time exactly)
         k = np.rint(o[:, 5] * self._steps_per_unit_time).astype(np.int64)
-        if not active.all():
+        if np.count_nonzero(active) < active.size:
             self.phase[~active] = IDLE
         new = active & (k == 0)
-        if new.any():
+        if np.count_nonzero(new):
             self._plan(np.flatnonzero(new), xd, xa, self._engagement_index(o))
 
         # full information starts when the attacker senses us, or at the planned time
         approach = self.phase == APPROACH
-        if approach.any():
+        if np.count_nonzero(approach):
             d = xa - xd
             sensed = dot2(d, d) <= p.rho_a**2 * (1.0 + 1e-9)
             due = k >= self.k_eng
             start = approach & (sensed | due)
-            if start.any():
+            if np.count_nonzero(start):
                 rows = np.flatnonzero(start)
                 eng = self._engagement_index(o)[rows]
                 early = sensed[rows] & ~due[rows]
@@ -163,13 +163,13 @@ class AnalyticDefender(Policy):
         u = np.zeros((len(o), 2))
         phase = self.phase
         m = phase == APPROACH
-        if m.any():
+        if np.count_nonzero(m):
             u[m] = self._approach(np.flatnonzero(m), xd[m], xa[m], k[m])
         m = phase == PURSUE
-        if m.any():
+        if np.count_nonzero(m):
             u[m] = self._pursue(np.flatnonzero(m), xd[m], xa[m])
         m = phase == RESTART
-        if m.any():
+        if np.count_nonzero(m):
             x = xd[m]
             r = np.sqrt(dot2(x, x))
             u[m] = -unit_rows(x) * np.minimum(r / p.dt, 1.0)[:, None]
@@ -235,7 +235,7 @@ class AnalyticDefender(Policy):
         pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0[rows]
         off = xa - pred
         redo = (dot2(off, off) > (1e-5 * p.r_out) ** 2) | self.via_centre[rows]
-        if redo.any():
+        if np.count_nonzero(redo):
             u[redo] = self._aim(rows[redo], xd[redo], xa[redo], k[redo])
         return u
 
@@ -244,7 +244,7 @@ class AnalyticDefender(Policy):
         observed position at the planned step (the stored ``vel`` is updated)."""
         p = self.params
         via = self.via_centre[rows]
-        if via.any():
+        if np.count_nonzero(via):
             # a path through the centre: its first leg ends when the centre is reached
             done = via & (dot2(xd, xd) <= 1e-18)
             self.via_centre[rows[done]] = False
@@ -260,7 +260,7 @@ class AnalyticDefender(Policy):
             self.theta_a0[rows] + self.theta_rel[rows]
         )
         u = (target - xd) / remaining[:, None]
-        if via.any():
+        if np.count_nonzero(via):
             # first leg: to the centre at full speed (time saved there is slack for the
             # second leg), landing exactly on it
             r_d = np.sqrt(dot2(xd[via], xd[via]))[:, None]

@@ -296,7 +296,9 @@ class BatchGame:
         p0 = self.pos
         q = p0 + self._commands(u_d, u_a) * self._speed
         quiet = self._quiet(p0, q)
-        if self._all_live and quiet.all():
+        # np.count_nonzero is a much cheaper any()/all() than the ndarray methods on the
+        # small masks of the hot loop (here and in the agents)
+        if self._all_live and np.count_nonzero(quiet) == quiet.size:
             # no game touches a boundary or can end: the exact step would return q
             self.pos = q
             self.steps += 1
@@ -407,7 +409,7 @@ class BatchGame:
             # a timeout ends an engagement only if nothing else did
             ev[(ev == Event.NONE) & (self.t_steps[rows] + 1 >= self._max_steps)] = Event.TIMEOUT
             hit = ev > 0
-            if hit.any():
+            if np.count_nonzero(hit):
                 lam_ev = np.where(cap, lam_c, np.minimum(lam, 1.0))[hit, None]
                 r_hit = rows[hit]
                 event[r_hit] = ev[hit]
@@ -416,7 +418,7 @@ class BatchGame:
         self.steps += live
         self.t_steps += live
         ended = event > 0
-        if ended.any():
+        if np.count_nonzero(ended):
             idx = np.flatnonzero(ended)
             self.counts[idx, event[idx]] += 1  # idx has no repeats
             self.engagement[idx] += 1
@@ -424,7 +426,7 @@ class BatchGame:
             go = idx[~fin]
             if go.size:
                 self._spawn(go)
-            if fin.any():
+            if np.count_nonzero(fin):
                 last = idx[fin]
                 terminated[last] = True
                 self.done[last] = True

@@ -191,11 +191,11 @@ def evaluate(
     rows = np.arange(t_n)
     t0 = time.perf_counter()
     with _progress(t_n * n, progress, f"{pol_d.name} vs {pol_a.name}") as bar:
-        while not game.done.all():
+        while np.count_nonzero(game.done) < game.done.size:
             obs_d, obs_a = game.observe()
             res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
             ended = res.event > 0
-            if ended.any():
+            if np.count_nonzero(ended):
                 r = rows[ended]
                 k = game.engagement[r] - 1
                 outcomes[r, k] = res.event[r]

@@ -141,7 +141,7 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     sq = wall_sides(q, phi)
     # a start that slid onto a wall may sit a rounding error outside it
     cross = ((sp[0] >= -_ON_WALL) & (sq[0] < 0.0)) | ((sp[1] >= -_ON_WALL) & (sq[1] < 0.0))
-    if not cross.any():
+    if not np.count_nonzero(cross):
         return q
     rows = np.flatnonzero(cross)
     q = q.copy()
@@ -204,7 +204,7 @@ def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:
     """Points of ``q`` (B, 2) beyond ``radius`` moved radially onto the circle."""
     r2 = dot2(q, q)
     far = r2 > radius * radius
-    if not far.any():
+    if not np.count_nonzero(far):
         return q
     q = q.copy()
     q[far] *= (radius / np.sqrt(r2[far]))[:, None]
