@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cone_env.gym_env import radial_until_sensed
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy
 
@@ -48,7 +49,13 @@ def load_model(path: str | Path) -> Any:
 
 
 class SB3Policy(Policy):
-    """A trained SB3 model used through the policy protocol (deterministic actions)."""
+    """A trained SB3 model used through the policy protocol (deterministic actions).
+
+    Models saved by ``scripts/train.py`` carry a ``cone_env_meta`` dict (the role
+    they were trained for and the env options that shape their actions). A model
+    trained with ``radial_until_sensed`` plays the same way here: radial toward the
+    target centre while it does not sense the defender.
+    """
 
     name: ClassVar[str] = "sb3"
 
@@ -61,6 +68,12 @@ class SB3Policy(Policy):
             raise ValueError(
                 f"model {path or model!r} expects observations of shape {space.shape}, not (7,)"
             )
+        meta = getattr(model, "cone_env_meta", None)
+        meta = meta if isinstance(meta, dict) else {}
+        trained_role = meta.get("role")
+        if trained_role is not None and trained_role != role:
+            raise ValueError(f"model {path or model!r} was trained as {trained_role}, not {role}")
+        self.radial_until_sensed = bool(meta.get("radial_until_sensed", False))
 
     @classmethod
     def load(cls, path: str | Path, params: GameParams, role: str) -> SB3Policy:
@@ -69,5 +82,19 @@ class SB3Policy(Policy):
         return cls(load_model(path), params, role, str(path))
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        actions, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
-        return np.asarray(actions, dtype=np.float64).reshape(len(obs), 2)
+        # one torch thread for these small networks: on a busy machine torch's default
+        # (one thread per core) made evaluations 20x slower; restored afterwards
+        import torch
+
+        threads = torch.get_num_threads()
+        if threads != 1:
+            torch.set_num_threads(1)
+        try:
+            actions, _ = self.model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        finally:
+            if threads != 1:
+                torch.set_num_threads(threads)
+        actions = np.asarray(actions, dtype=np.float64).reshape(len(obs), 2)
+        if self.radial_until_sensed:
+            actions = radial_until_sensed(obs, actions)
+        return actions

@@ -9,7 +9,9 @@ Registered on ``import cone_env`` as ``cone_env/Defender-v0`` and
 ``cone_env/Attacker-v0``. Keyword arguments: ``opponent`` (a policy name or SB3
 model path, default ``"analytic"``), ``params`` and/or any :class:`GameParams`
 field (e.g. ``num_attackers=10``), ``max_episode_steps`` (None: episodes end
-only when all attackers have played), ``render_mode``.
+only when all attackers have played), ``radial_until_sensed``,
+``distance_shaping``, ``path_shaping`` and ``shaping_gamma`` (see
+:class:`RoleGame`; off by default), ``render_mode``.
 
 Episodes *terminate* when the last attacker's engagement ends and are
 *truncated* by ``max_episode_steps``. An engagement that times out is part of
@@ -29,7 +31,29 @@ from cone_env.core import EVENT_NAMES, OBS_DIM, BatchGame, StepResult, obs_bound
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, make_policy, policy_seeds
 
-__all__ = ["AttackerEnv", "DefenderEnv", "RoleGame", "SingleAgentEnv", "register_envs"]
+__all__ = [
+    "AttackerEnv",
+    "DefenderEnv",
+    "RoleGame",
+    "SingleAgentEnv",
+    "radial_until_sensed",
+    "register_envs",
+]
+
+
+def radial_until_sensed(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Attacker commands with every row that does not sense the defender (obs column 4)
+    replaced by full speed toward the target centre: the paper's rule for an attacker
+    without information (Section II-B, "moves radially toward the target center until
+    they sense the defender"). ``obs``: (n, 7) attacker observations; ``actions``: (n, 2)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    out = np.array(actions, dtype=np.float64).reshape(len(obs), 2)
+    blind = obs[:, 4] < 0.5
+    if blind.any():
+        own = obs[blind, 0:2]
+        n = np.sqrt((own * own).sum(1, keepdims=True))
+        out[blind] = np.divide(-own, n, out=np.zeros_like(own), where=n > 0.0)
+    return out
 
 
 def _params(params: GameParams | None, overrides: dict[str, Any]) -> GameParams:
@@ -42,6 +66,30 @@ class RoleGame:
 
     Rewards are the zero-sum capture reward of the learner's role: +1 (defender)
     or -1 (attacker) per capture, 0 otherwise.
+
+    ``radial_until_sensed`` (attacker learners only, off by default): while the
+    attacker does not sense the defender, the learner's command is replaced by the
+    paper's pre-sensing motion, radial toward the target centre (see
+    :func:`radial_until_sensed`), so that only its behaviour after sensing is
+    learned. Without it an attacker may also leave through the outer arc at once
+    (an evasion), which the env allows and the paper's attacker never does.
+
+    Shaping (both terms off by default) rewards progress in a potential within
+    each engagement: ``F = shaping_gamma * Phi(s') - Phi(s)`` is added to the
+    learner's reward on every step in which no engagement ends, with
+    ``Phi = -sign * (k_dist * |x_D - x_A| + k_path * dist(x_D, path_A)) / R_out``.
+    ``sign`` is +1 for a defender learner and -1 for an attacker learner;
+    ``k_dist`` is ``distance_shaping`` (approach the attacker) and ``k_path`` is
+    ``path_shaping``, where ``path_A`` is the segment from the attacker to the
+    target arc along its radial line (``x_A`` to ``r0 * x_A / |x_A|``): the
+    classic perimeter-defence cue "stand on the intruder's straight path to the
+    perimeter". On the step an engagement ends ``F = 0``: a potential difference
+    between two attackers says nothing about the learner, and counting it made
+    the learner stall engagements to postpone the jump. So with
+    ``shaping_gamma = 1`` an engagement's shaping sums to ``Phi(last) -
+    Phi(first)`` (it is potential-based per engagement, Ng, Harada & Russell
+    1999, with each engagement's end as its terminal state, not across them).
+    ``infos``, episode counts and the evaluator never see shaping.
     """
 
     def __init__(
@@ -51,6 +99,10 @@ class RoleGame:
         params: GameParams,
         batch_size: int,
         max_episode_steps: int | None = None,
+        radial_until_sensed: bool = False,
+        distance_shaping: float = 0.0,
+        shaping_gamma: float = 1.0,
+        path_shaping: float = 0.0,
     ) -> None:
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
@@ -62,6 +114,19 @@ class RoleGame:
             raise ValueError(
                 f"max_episode_steps must be None or an integer >= 1, got {max_episode_steps!r}"
             )
+        if radial_until_sensed and role != "attacker":
+            raise ValueError("radial_until_sensed applies to an attacker learner only")
+        self.radial_until_sensed = bool(radial_until_sensed)
+        for name, v in (
+            ("distance_shaping", distance_shaping),
+            ("path_shaping", path_shaping),
+            ("shaping_gamma", shaping_gamma),
+        ):
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        self.distance_shaping = float(distance_shaping)
+        self.path_shaping = float(path_shaping)
+        self.shaping_gamma = float(shaping_gamma)
         self.role = role
         self.other = ROLES[1 - ROLES.index(role)]
         self.params = params
@@ -94,15 +159,38 @@ class RoleGame:
         obs = self.game.observe()
         opp = self.opponent.act(obs[1 - self._own])
         actions = np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 2)
+        if self.radial_until_sensed:
+            actions = radial_until_sensed(obs[self._own], actions)
         u_d, u_a = (actions, opp) if self._own == 0 else (opp, actions)
+        shaped = self.distance_shaping > 0 or self.path_shaping > 0
+        phi0 = self._potential() if shaped else None
         res = self.game.step(u_d, u_a)
-        reward = self._sign * res.reward
+        reward = self._sign * res.reward + 0.0  # + 0.0: no -0.0 rewards
+        if phi0 is not None:
+            shaping = self.shaping_gamma * self._potential() - phi0
+            reward = reward + np.where(res.event > 0, 0.0, shaping)
         terminated = res.terminated
         if self.max_episode_steps is None:
             truncated = np.zeros(self.batch_size, dtype=bool)
         else:
             truncated = ~terminated & ~self.game.done & (self.game.steps >= self.max_episode_steps)
         return self.observe(), reward, terminated, truncated, res
+
+    def _potential(self) -> np.ndarray:
+        """Shaping potential of every game (see the class docstring)."""
+        xd, xa = self.game.xd, self.game.xa
+        total = np.zeros(self.batch_size)
+        if self.distance_shaping:
+            d = xd - xa
+            total += self.distance_shaping * np.sqrt((d * d).sum(1))
+        if self.path_shaping:
+            ra = np.sqrt((xa * xa).sum(1))
+            u = xa / np.maximum(ra, 1e-12)[:, None]
+            # nearest point of the segment [r0 u, x_A] (the attacker is never inside r0)
+            s = np.clip((xd * u).sum(1), np.minimum(self.params.r0, ra), ra)
+            d = xd - s[:, None] * u
+            total += self.path_shaping * np.sqrt((d * d).sum(1))
+        return -self._sign * total / self.params.r_out
 
     def info(self, i: int, event: int | None) -> dict[str, Any]:
         return {"event": None if not event else EVENT_NAMES[event], **self.game.running_counts(i)}
@@ -120,6 +208,10 @@ class SingleAgentEnv(gym.Env):
         params: GameParams | None = None,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        radial_until_sensed: bool = False,
+        distance_shaping: float = 0.0,
+        shaping_gamma: float = 1.0,
+        path_shaping: float = 0.0,
         **overrides: Any,
     ) -> None:
         super().__init__()
@@ -130,7 +222,17 @@ class SingleAgentEnv(gym.Env):
             )
         self.params = _params(params, overrides)
         self.opponent_spec = opponent if isinstance(opponent, str) else opponent.name
-        self.core = RoleGame(self.role, opponent, self.params, 1, max_episode_steps)
+        self.core = RoleGame(
+            self.role,
+            opponent,
+            self.params,
+            1,
+            max_episode_steps,
+            radial_until_sensed,
+            distance_shaping,
+            shaping_gamma,
+            path_shaping,
+        )
         low, high = obs_bounds()
         self.observation_space = spaces.Box(low, high, (OBS_DIM,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)

@@ -2,9 +2,12 @@
 
 It follows SB3's conventions: finished games reset automatically, the last
 observation of an episode is in ``infos[i]["terminal_observation"]`` and
-``infos[i]["TimeLimit.truncated"]`` marks truncation. Seeds set with
-``seed(s)`` give env ``i`` the seed ``s + i`` at the next reset (as
-``DummyVecEnv`` does); later resets of a game continue its generator.
+``infos[i]["TimeLimit.truncated"]`` (on every step, as ``DummyVecEnv`` sets it)
+marks truncation. Seeds set with ``seed(s)`` give env ``i`` the seed ``s + i``
+at the next reset, and every reset of env ``i`` draws its episode from a
+per-env generator exactly as :class:`cone_env.gym_env.SingleAgentEnv` does from
+its ``np_random``: env ``i`` plays, step for step, the episodes of env ``i`` of
+a ``DummyVecEnv`` of the Gymnasium view seeded the same way.
 """
 
 from __future__ import annotations
@@ -35,10 +38,24 @@ class ConeVecEnv(VecEnv):
         opponent: str | Policy = "analytic",
         params: GameParams | None = None,
         max_episode_steps: int | None = None,
+        radial_until_sensed: bool = False,
+        distance_shaping: float = 0.0,
+        shaping_gamma: float = 1.0,
+        path_shaping: float = 0.0,
         **overrides: Any,
     ) -> None:
         self.params = _params(params, overrides)
-        self.core = RoleGame(role, opponent, self.params, num_envs, max_episode_steps)
+        self.core = RoleGame(
+            role,
+            opponent,
+            self.params,
+            num_envs,
+            max_episode_steps,
+            radial_until_sensed,
+            distance_shaping,
+            shaping_gamma,
+            path_shaping,
+        )
         low, high = obs_bounds()
         super().__init__(
             num_envs,
@@ -48,10 +65,22 @@ class ConeVecEnv(VecEnv):
         self.role = role
         self._actions = np.zeros((num_envs, 2))
         self._started = False
+        self._np_randoms: list[np.random.Generator | None] = [None] * num_envs
+
+    def _episode_seeds(self, rows: Sequence[int], seeds: Sequence[int | None]) -> list[int]:
+        """Game seeds of new episodes, as ``SingleAgentEnv.reset(seed=...)`` derives them."""
+        out = []
+        for i, s in zip(rows, seeds, strict=True):
+            if s is not None:
+                self._np_randoms[i] = np.random.default_rng(int(s))
+            elif self._np_randoms[i] is None:
+                self._np_randoms[i] = np.random.default_rng()
+            out.append(int(self._np_randoms[i].integers(2**63 - 1)))  # type: ignore[union-attr]
+        return out
 
     def reset(self) -> np.ndarray:
-        seeds = [None if s is None else int(s) for s in self._seeds]
-        obs = self.core.reset(seeds)
+        rows = range(self.num_envs)
+        obs = self.core.reset(self._episode_seeds(rows, self._seeds))
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [self.core.info(i, None) for i in range(self.num_envs)]
@@ -67,12 +96,14 @@ class ConeVecEnv(VecEnv):
         obs, reward, term, trunc, res = self.core.step(self._actions)
         done = term | trunc
         infos = [self.core.info(i, int(res.event[i])) for i in range(self.num_envs)]
+        for i in range(self.num_envs):
+            infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
         if done.any():
             rows = np.flatnonzero(done)
             for i in rows:
                 infos[i]["terminal_observation"] = obs[i].copy()
-                infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-            obs = self.core.reset([None] * len(rows), done)
+            seeds = self._episode_seeds([int(i) for i in rows], [None] * len(rows))
+            obs = self.core.reset(seeds, done)
             for i in rows:
                 self.reset_infos[i] = self.core.info(int(i), None)
         return obs, reward.astype(np.float32), done, infos
