@@ -152,16 +152,6 @@ def _common(p: argparse.ArgumentParser, *, trials: bool = True, seed: bool = Tru
         )
 
 
-def _workers(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=1,
-        metavar="W",
-        help="processes to split the trials over (results do not depend on it)",
-    )
-
-
 def _quiet(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "-q",
@@ -240,7 +230,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="write capture %% against arrivals (every trial faint, the mean bold); .png/.pdf/.svg",
     )
     _add_game_flags(p)
-    _workers(p)
     _quiet(p)
 
     # bounds
@@ -320,7 +309,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
     p.add_argument("--skip-convergence", action="store_true", help="skip experiment 5 (dt halved)")
-    _workers(p)
     _quiet(p)
 
     # render
@@ -441,8 +429,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     _check_output(args.json, "--json")
     _check_output(args.plot, "--plot", figure=True)
     pol_d, pol_a = _make_policies(args.defender, args.attacker, params)
-    if args.workers > 1:  # the worker processes build the policies from their specs
-        pol_d, pol_a = args.defender, args.attacker
     res = evaluate(
         pol_d,
         pol_a,
@@ -450,7 +436,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         trials=args.trials,
         seed=args.seed,
         progress=_progress(args),
-        workers=args.workers,
     )
     res.defender, res.attacker = args.defender, args.attacker
     d = res.to_dict()
@@ -589,7 +574,6 @@ def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
         convergence=not args.skip_convergence,
         progress=progress,
         command=command,
-        workers=args.workers,
     )
     s = run.summary
     figs: list[str] = []

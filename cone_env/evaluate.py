@@ -8,13 +8,11 @@ with ``seed`` plays exactly the episode of a single game reset with
 
 from __future__ import annotations
 
-import contextlib
 import math
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from queue import Empty
 from typing import Any
 
 import numpy as np
@@ -149,15 +147,12 @@ def evaluate(
     seed: int | None = 0,
     seeds: Sequence[int] | None = None,
     progress: bool | None = False,
-    workers: int = 1,
 ) -> EvalResult:
     """Play ``trials`` episodes of ``attackers`` engagements, all stepped together.
 
     ``defender``/``attacker``: policy names, SB3 model paths or :class:`Policy`
     objects. ``seeds`` (one per trial) overrides ``seed``. ``progress``: a tqdm
-    bar (None: only on a terminal). ``workers > 1`` splits the trials over that
-    many processes, each stepping its share together; every trial's result is
-    the same whatever the split.
+    bar (None: only on a terminal).
     """
     params = params if params is not None else GameParams()
     if attackers is not None:
@@ -174,10 +169,6 @@ def evaluate(
             raise ValueError("seeds must not be empty")
         seed = None
     t_n = len(seeds)
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    if workers > 1 and t_n > 1:
-        return _evaluate_parallel(defender, attacker, params, seed, seeds, progress, int(workers))
     pol_d = make_policy(defender, "defender", params)
     pol_a = make_policy(attacker, "attacker", params)
     pol_d.reset(t_n, policy_seeds(seeds, "defender"))
@@ -201,8 +192,6 @@ def evaluate(
                 outcomes[r, k] = res.event[r]
                 points[r, k] = res.event_point[r]
                 bar.update(len(r))
-                if _QUEUE is not None:
-                    _QUEUE.put(len(r))
     wall = time.perf_counter() - t0
     logs = {
         role: pol.engagement_log()
@@ -219,68 +208,6 @@ def evaluate(
         event_points=points,
         env_steps=int(game.steps.sum()),
         wall_s=wall,
-        policy_logs=logs,
-    )
-
-
-_QUEUE: Any = None  # a worker process's channel for progress counts
-
-
-def _init_worker(queue: Any) -> None:
-    global _QUEUE
-    _QUEUE = queue
-
-
-def _evaluate_parallel(
-    defender: str | Policy,
-    attacker: str | Policy,
-    params: GameParams,
-    seed: int | None,
-    seeds: list[int],
-    progress: bool | None,
-    workers: int,
-) -> EvalResult:
-    """:func:`evaluate` with the trials split over ``workers`` processes."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    # fork is fast; after torch's thread pools exist, spawn is the safe choice
-    ctx = mp.get_context("spawn" if "torch" in sys.modules else "fork")
-    chunks = [c.tolist() for c in np.array_split(np.arange(len(seeds)), min(workers, len(seeds)))]
-    queue = ctx.Queue()
-    t0 = time.perf_counter()
-    names = (defender if isinstance(defender, str) else defender.name, attacker)
-    desc = f"{names[0]} vs {attacker if isinstance(attacker, str) else attacker.name}"
-    with (
-        ProcessPoolExecutor(
-            len(chunks), mp_context=ctx, initializer=_init_worker, initargs=(queue,)
-        ) as pool,
-        _progress(len(seeds) * params.num_attackers, progress, desc) as bar,
-    ):
-        futures = [
-            pool.submit(evaluate, defender, attacker, params, seeds=[seeds[i] for i in c])
-            for c in chunks
-        ]
-        while not all(f.done() for f in futures):
-            with contextlib.suppress(Empty):  # nothing finished in the last 0.2 s
-                bar.update(queue.get(timeout=0.2))
-        parts = [f.result() for f in futures]
-    logs: dict[str, Any] = {}
-    for role in parts[0].policy_logs:
-        logs[role] = {
-            key: np.concatenate([part.policy_logs[role][key] for part in parts])
-            for key in parts[0].policy_logs[role]
-        }
-    return EvalResult(
-        defender=parts[0].defender,
-        attacker=parts[0].attacker,
-        params=params,
-        seed=seed,
-        seeds=list(seeds),
-        outcomes=np.concatenate([part.outcomes for part in parts]),
-        event_points=np.concatenate([part.event_points for part in parts]),
-        env_steps=sum(part.env_steps for part in parts),
-        wall_s=time.perf_counter() - t0,
         policy_logs=logs,
     )
 

@@ -513,14 +513,12 @@ def run_paper(
     progress: bool = False,
     command: str | None = None,
     on_run: Callable[[str, float], None] | None = None,
-    workers: int = 1,
 ) -> PaperRun:
     """Run every experiment of section Simulation Results (see the module docstring).
 
     Identical jobs run once (e.g. Phi = 60° of the base set is experiment 2). ``progress``:
     one overall tqdm bar over the runs plus a bar per run. ``on_run(name, wall_s)`` is
-    called after each run. ``workers``: processes per full-dynamics run (results do
-    not depend on it).
+    called after each run.
     """
     from tqdm import tqdm
 
@@ -548,9 +546,7 @@ def run_paper(
             )
             t0 = time.perf_counter()
             if kind == "full":
-                cache[job] = evaluate(
-                    d, a, p, trials=trials, seed=seed, progress=progress, workers=workers
-                )
+                cache[job] = evaluate(d, a, p, trials=trials, seed=seed, progress=progress)
             else:
                 cache[job] = abstract_run(p, trials, attackers, seed, progress=progress)
             walls[job] = time.perf_counter() - t0

@@ -283,10 +283,29 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
 
+def _forwarded(name: str) -> property:
+    """An attribute of the wrapped env, read directly instead of through two levels of
+    ``__getattr__``, with the order-enforcing check kept."""
+
+    def get(self: _OrderEnforcingWrapper) -> Any:
+        if not self._has_reset:
+            raise AttributeError(f"{name} cannot be accessed before reset")
+        return getattr(self.env, name)
+
+    return property(get)
+
+
 class _OrderEnforcingWrapper(wrappers.OrderEnforcingWrapper):
-    """PettingZoo's order-enforcing wrapper with a direct ``last``: the inherited one
-    reads six attributes through two levels of ``__getattr__``, which cost more than
-    the whole world step. Same checks, same results."""
+    """PettingZoo's order-enforcing wrapper with direct ``last`` and attribute reads:
+    the inherited ones go through two levels of ``__getattr__`` per attribute, which
+    cost more than the whole world step. Same checks, same results."""
+
+    agents = _forwarded("agents")
+    agent_selection = _forwarded("agent_selection")
+    rewards = _forwarded("rewards")
+    terminations = _forwarded("terminations")
+    truncations = _forwarded("truncations")
+    infos = _forwarded("infos")
 
     def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if not self._has_reset:

@@ -393,17 +393,10 @@ def test_run_with_an_sb3_model_file(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert d["captures"] + d["breaches"] + d["evasions"] + d["timeouts"] == 4
 
 
-def test_json_to_stdout_is_pure_json_and_workers_do_not_change_results(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    """``--json -`` leaves stdout parseable (the table goes to stderr), and splitting the
-    trials over processes gives the same numbers."""
+def test_json_to_stdout_is_pure_json(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--json -`` leaves stdout parseable: the readable table goes to stderr."""
     args = ("run", "--trials", "3", "--attackers", "3", "--dt", "0.1", "-q", "--json", "-")
     rc, out, err = cli(capsys, *args)
     assert rc == 0 and "capture %" in err
-    one = json.loads(out)
-    rc, out, _ = cli(capsys, *args, "--workers", "2")
-    two = json.loads(out)
-    assert rc == 0
-    for key in ("per_trial_capture_pct", "curve_mean", "captures", "breaches", "env_steps"):
-        assert one[key] == two[key]
+    d = json.loads(out)
+    assert set(d) >= RUN_KEYS and d["trials"] == 3

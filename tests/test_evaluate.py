@@ -70,18 +70,6 @@ def test_batched_trials_equal_single_runs(pair: tuple[str, str]) -> None:
     assert steps == batch.env_steps
 
 
-def test_worker_processes_give_the_same_trials() -> None:
-    one = evaluate("analytic", "analytic", FAST, trials=5, attackers=3, seed=8)
-    two = evaluate("analytic", "analytic", FAST, trials=5, attackers=3, seed=8, workers=2)
-    _same(one, two)
-    for key, value in one.policy_logs["defender"].items():
-        np.testing.assert_array_equal(two.policy_logs["defender"][key], value)
-    assert two.seed == 8 and two.seeds == one.seeds
-    rnd1 = evaluate("random", "random", FAST, trials=4, attackers=2, seed=9)
-    rnd2 = evaluate("random", "random", FAST, trials=4, attackers=2, seed=9, workers=3)
-    _same(rnd1, rnd2)
-
-
 def test_outcomes_and_steps_match_an_independent_rollout() -> None:
     """The evaluator's records against a plain loop over BatchGame with the same seeds
     (each engagement's event and event point, and the total number of steps)."""
@@ -245,8 +233,6 @@ def test_bad_seeds_and_attackers() -> None:
         evaluate("analytic", "analytic", FAST, seeds=[], attackers=1)
     with pytest.raises(ValueError, match="num_attackers"):
         evaluate("analytic", "analytic", FAST, trials=1, attackers=0)
-    with pytest.raises(ValueError, match="workers"):
-        evaluate("analytic", "analytic", FAST, trials=2, attackers=1, workers=0)
 
 
 @pytest.mark.parametrize(

@@ -15,9 +15,7 @@ from cone_env.core import BatchGame
 from cone_env.geometry import in_environment, in_sector, slide_in_sector
 from cone_env.params import GameParams
 
-SETTINGS = settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow]
-)
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 params_st = st.builds(
     GameParams,
