@@ -318,17 +318,19 @@ class BatchGame:
         if not self.fast_path or self._t_max + 1 >= self._max_steps:
             return np.zeros(b, dtype=bool)
         phi = self.params.phi
+        # (elementwise over the two players rather than axis reductions: cheaper at
+        # small batch sizes)
         if phi <= np.pi / 2:
             # both wall sides s x -+ c y >= 0, i.e. s x >= |c y| (exactly, in floats)
-            quiet = (self._sin_phi * q[..., 0] >= np.abs(self._cos_phi * q[..., 1])).all(0)
+            inside = self._sin_phi * q[..., 0] >= np.abs(self._cos_phi * q[..., 1])
         else:
             sq = wall_sides(q, phi)
             sp = wall_sides(p0, phi)
-            quiet = (((sq[0] >= 0.0) | (sp[0] < -1e-9)) & ((sq[1] >= 0.0) | (sp[1] < -1e-9))).all(0)
+            inside = ((sq[0] >= 0.0) | (sp[0] < -1e-9)) & ((sq[1] >= 0.0) | (sp[1] < -1e-9))
         r2 = dot2(q, q)
         rel = q[1] - q[0]
-        quiet &= (r2.max(0) <= self._r_out2) & (r2[1] > self._breach_guard2)
-        quiet &= dot2(rel, rel) > self._capture_guard2
+        quiet = inside[0] & inside[1] & (np.maximum(r2[0], r2[1]) <= self._r_out2)
+        quiet &= (r2[1] > self._breach_guard2) & (dot2(rel, rel) > self._capture_guard2)
         return quiet
 
     def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:
