@@ -55,9 +55,10 @@ class GameParams:
     (``r0=6, rho_a=1, rho_t=8, nu=0.85, phi=pi/3``). The simulation settings are ours:
 
     * ``dt = 0.05``: the defender moves 5% of the attacker's sensing radius per
-      step, so a sensing event is resolved to within 0.05 length units. Halving
-      ``dt`` and ``capture_radius`` together moves the analytic-vs-analytic
-      capture percentage by less than the Monte-Carlo noise (see README).
+      step. Halving ``dt`` and ``capture_radius`` together moves the
+      analytic-vs-analytic capture percentage by -0.43 points (paired, 95% CI
+      [-0.53, -0.33]): under the one point asked for, though not zero (README).
+      ``dt = 0.1`` moved it by about one point.
     * ``capture_radius = 0.05``: the paper's capture is ``distance == 0``; a
       simulation needs a positive radius. Events are tested on the motion
       segments, so two players that pass through each other within a step are
