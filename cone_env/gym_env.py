@@ -32,10 +32,12 @@ from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, make_policy, policy_seeds
 
 __all__ = [
+    "ROLE_OPTIONS",
     "AttackerEnv",
     "DefenderEnv",
     "RoleGame",
     "SingleAgentEnv",
+    "make_role_game",
     "radial_until_sensed",
     "register_envs",
 ]
@@ -56,9 +58,28 @@ def radial_until_sensed(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     return out
 
 
-def _params(params: GameParams | None, overrides: dict[str, Any]) -> GameParams:
-    base = params if params is not None else GameParams()
-    return base.replace(**overrides) if overrides else base
+ROLE_OPTIONS = (
+    "max_episode_steps",
+    "radial_until_sensed",
+    "distance_shaping",
+    "shaping_gamma",
+    "path_shaping",
+)
+"""Keyword arguments of the Gymnasium views and the VecEnv that are :class:`RoleGame`
+options; every other keyword is a :class:`GameParams` field."""
+
+
+def make_role_game(
+    role: str,
+    opponent: str | Policy,
+    params: GameParams | None,
+    batch_size: int,
+    kwargs: dict[str, Any],
+) -> RoleGame:
+    """A :class:`RoleGame` from an env's keyword arguments (options by name, the rest
+    game-parameter overrides)."""
+    options = {k: kwargs.pop(k) for k in ROLE_OPTIONS if k in kwargs}
+    return RoleGame(role, opponent, GameParams.resolve(params, **kwargs), batch_size, **options)
 
 
 class RoleGame:
@@ -206,13 +227,8 @@ class SingleAgentEnv(gym.Env):
         self,
         opponent: str | Policy = "analytic",
         params: GameParams | None = None,
-        max_episode_steps: int | None = None,
         render_mode: str | None = None,
-        radial_until_sensed: bool = False,
-        distance_shaping: float = 0.0,
-        shaping_gamma: float = 1.0,
-        path_shaping: float = 0.0,
-        **overrides: Any,
+        **kwargs: Any,
     ) -> None:
         super().__init__()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -220,19 +236,9 @@ class SingleAgentEnv(gym.Env):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        self.params = _params(params, overrides)
+        self.core = make_role_game(self.role, opponent, params, 1, dict(kwargs))
+        self.params = self.core.params
         self.opponent_spec = opponent if isinstance(opponent, str) else opponent.name
-        self.core = RoleGame(
-            self.role,
-            opponent,
-            self.params,
-            1,
-            max_episode_steps,
-            radial_until_sensed,
-            distance_shaping,
-            shaping_gamma,
-            path_shaping,
-        )
         low, high = obs_bounds()
         self.observation_space = spaces.Box(low, high, (OBS_DIM,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)

@@ -213,6 +213,13 @@ class GameParams:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
+    @classmethod
+    def resolve(cls, params: GameParams | None = None, **overrides: Any) -> GameParams:
+        """``params`` (default: the paper's) with some fields replaced: how every env
+        turns its ``params=`` and field keywords into one parameter set."""
+        base = params if params is not None else cls()
+        return base.replace(**overrides) if overrides else base
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 

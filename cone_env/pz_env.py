@@ -56,11 +56,6 @@ _DOC_TABLE = """
 """
 
 
-def _make_params(params: GameParams | None, overrides: dict[str, Any]) -> GameParams:
-    base = params if params is not None else GameParams()
-    return base.replace(**overrides) if overrides else base
-
-
 class _ConeGame:
     """State, spaces, infos and rendering shared by the AEC and parallel classes."""
 
@@ -78,7 +73,7 @@ class _ConeGame:
         render_mode: str | None,
         overrides: dict[str, Any],
     ) -> None:
-        self.params = _make_params(params, overrides)
+        self.params = GameParams.resolve(params, **overrides)
         if max_cycles is not None and (
             isinstance(max_cycles, bool)
             or not isinstance(max_cycles, (int, np.integer))

@@ -21,7 +21,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from cone_env.core import OBS_DIM, obs_bounds
-from cone_env.gym_env import RoleGame, _params
+from cone_env.gym_env import make_role_game
 from cone_env.params import GameParams
 from cone_env.policy import Policy
 
@@ -37,25 +37,11 @@ class ConeVecEnv(VecEnv):
         role: str = "defender",
         opponent: str | Policy = "analytic",
         params: GameParams | None = None,
-        max_episode_steps: int | None = None,
-        radial_until_sensed: bool = False,
-        distance_shaping: float = 0.0,
-        shaping_gamma: float = 1.0,
-        path_shaping: float = 0.0,
-        **overrides: Any,
+        **kwargs: Any,
     ) -> None:
-        self.params = _params(params, overrides)
-        self.core = RoleGame(
-            role,
-            opponent,
-            self.params,
-            num_envs,
-            max_episode_steps,
-            radial_until_sensed,
-            distance_shaping,
-            shaping_gamma,
-            path_shaping,
-        )
+        # kwargs: RoleGame options (cone_env.gym_env.ROLE_OPTIONS) and GameParams fields
+        self.core = make_role_game(role, opponent, params, num_envs, dict(kwargs))
+        self.params = self.core.params
         low, high = obs_bounds()
         super().__init__(
             num_envs,
