@@ -6,7 +6,6 @@ from baselines.simple import (
     PurePursuitDefender,
     RadialAttacker,
     RandomPolicy,
-    unit_or_zero,
 )
 
 __all__ = [
@@ -15,5 +14,4 @@ __all__ = [
     "PurePursuitDefender",
     "RadialAttacker",
     "RandomPolicy",
-    "unit_or_zero",
 ]

@@ -16,11 +16,7 @@ __all__ = [
     "PurePursuitDefender",
     "RadialAttacker",
     "RandomPolicy",
-    "unit_or_zero",
 ]
-
-
-unit_or_zero = unit_rows  # rows scaled to unit length, zero rows stay zero
 
 
 class PurePursuitDefender(Policy):
@@ -32,7 +28,7 @@ class PurePursuitDefender(Policy):
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         v = self.view(obs)
-        return unit_or_zero(v.other - v.own) * v.visible[:, None]
+        return unit_rows(v.other - v.own) * v.visible[:, None]
 
 
 class PureEvaderAttacker(Policy):
@@ -45,8 +41,8 @@ class PureEvaderAttacker(Policy):
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         v = self.view(obs)
-        inward = unit_or_zero(-v.own)
-        away = unit_or_zero(v.own - v.other)
+        inward = unit_rows(-v.own)
+        away = unit_rows(v.own - v.other)
         return np.where(v.visible[:, None], away, inward)
 
 
@@ -57,7 +53,7 @@ class RadialAttacker(Policy):
     name: ClassVar[str] = "radial"
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        return unit_or_zero(-self.view(obs).own)
+        return unit_rows(-self.view(obs).own)
 
 
 class CenterDefender(Policy):
@@ -71,7 +67,7 @@ class CenterDefender(Policy):
         r = np.sqrt(dot2(own, own))[:, None]
         # full speed toward the centre, slowing on the last step so as to stop on it
         speed = np.minimum(r / self.params.dt, 1.0)
-        return unit_or_zero(-own) * speed
+        return unit_rows(-own) * speed
 
 
 class RandomPolicy(Policy):

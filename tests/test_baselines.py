@@ -15,9 +15,9 @@ from baselines import (
     PurePursuitDefender,
     RadialAttacker,
     RandomPolicy,
-    unit_or_zero,
 )
 from cone_env.core import BatchGame, Event
+from cone_env.geometry import unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import policy_seeds
 
@@ -287,10 +287,10 @@ def test_random_policy_through_the_evaluator_seeds() -> None:
     np.testing.assert_array_equal(a[:, 1], alone)
 
 
-def test_unit_or_zero() -> None:
+def test_unit_rows() -> None:
     # positions within the environment, the exact centre and the residue of a restart
     v = np.array([[3.0, 4.0], [-14.0, 0.0], [0.0, 0.0], [-0.0, -0.0], [-5e-45, 6e-45]])
-    u = unit_or_zero(v)
+    u = unit_rows(v)
     np.testing.assert_allclose(u[:2], [[0.6, 0.8], [-1.0, 0.0]])
     np.testing.assert_array_equal(u[2:4], 0.0)
     assert np.isfinite(u).all() and (np.linalg.norm(u, axis=1) <= 1 + 1e-12).all()
