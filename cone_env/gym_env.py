@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium import spaces
 
 from cone_env.core import EVENT_NAMES, OBS_DIM, BatchGame, StepResult, obs_bounds
+from cone_env.geometry import dot2, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, make_policy, policy_seeds
 
@@ -53,8 +54,7 @@ def radial_until_sensed(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     blind = obs[:, 4] < 0.5
     if blind.any():
         own = obs[blind, 0:2]
-        n = np.sqrt((own * own).sum(1, keepdims=True))
-        out[blind] = np.divide(-own, n, out=np.zeros_like(own), where=n > 0.0)
+        out[blind] = -unit_rows(own)
     return out
 
 
@@ -203,14 +203,14 @@ class RoleGame:
         total = np.zeros(self.batch_size)
         if self.distance_shaping:
             d = xd - xa
-            total += self.distance_shaping * np.sqrt((d * d).sum(1))
+            total += self.distance_shaping * np.sqrt(dot2(d, d))
         if self.path_shaping:
-            ra = np.sqrt((xa * xa).sum(1))
+            ra = np.sqrt(dot2(xa, xa))
             u = xa / np.maximum(ra, 1e-12)[:, None]
             # nearest point of the segment [r0 u, x_A] (the attacker is never inside r0)
-            s = np.clip((xd * u).sum(1), np.minimum(self.params.r0, ra), ra)
+            s = np.clip(dot2(xd, u), np.minimum(self.params.r0, ra), ra)
             d = xd - s[:, None] * u
-            total += self.path_shaping * np.sqrt((d * d).sum(1))
+            total += self.path_shaping * np.sqrt(dot2(d, d))
         return -self._sign * total / self.params.r_out
 
     def info(self, i: int, event: int | None) -> dict[str, Any]:
