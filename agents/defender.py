@@ -133,10 +133,14 @@ class AnalyticDefender(Policy):
 
     # ------------------------------------------------------------------- act
     def _act(self, obs: np.ndarray) -> np.ndarray:
+        # Each phase's law is evaluated on the whole batch and the rows picked by
+        # phase: at the batch sizes of the evaluator, numpy's per-call cost, not the
+        # arithmetic, is what counts, and elementwise laws give every row the same
+        # bits whatever rows they are computed with.
         p = self.params
         o = np.asarray(obs, dtype=np.float64)
-        xd = o[:, 0:2] * p.r_out
-        xa = o[:, 2:4] * p.r_out
+        x = o[:, 0:4] * p.r_out
+        xd, xa = x[:, 0:2], x[:, 2:4]
         active = o[:, 4] > 0.5
         # steps into the engagement (float32 cannot hold the time exactly)
         k = np.rint(o[:, 5] * self._steps_per_unit_time).astype(np.int64)
@@ -146,33 +150,33 @@ class AnalyticDefender(Policy):
         if np.count_nonzero(new):
             self._plan(np.flatnonzero(new), xd, xa, self._engagement_index(o))
 
-        # full information starts when the attacker senses us, or at the planned time
-        approach = self.phase == APPROACH
-        if np.count_nonzero(approach):
+        phase = self.phase
+        approach = phase == APPROACH
+        n_approach = np.count_nonzero(approach)
+        if n_approach:
+            # full information starts when the attacker senses us, or at the planned time
             d = xa - xd
             sensed = dot2(d, d) <= p.rho_a**2 * (1.0 + 1e-9)
-            due = k >= self.k_eng
-            start = approach & (sensed | due)
+            start = approach & (sensed | (k >= self.k_eng))
             if np.count_nonzero(start):
                 rows = np.flatnonzero(start)
                 eng = self._engagement_index(o)[rows]
-                early = sensed[rows] & ~due[rows]
+                early = sensed[rows] & (k[rows] < self.k_eng[rows])
                 self.log_sensed_early[rows[early], eng[early]] = True
                 self._start_pursuit(rows, xd[rows], xa[rows], k[rows], eng)
-
-        u = np.zeros((len(o), 2))
-        phase = self.phase
-        m = phase == APPROACH
-        if np.count_nonzero(m):
-            u[m] = self._approach(np.flatnonzero(m), xd[m], xa[m], k[m])
-        m = phase == PURSUE
-        if np.count_nonzero(m):
-            u[m] = self._pursue(np.flatnonzero(m), xd[m], xa[m])
-        m = phase == RESTART
-        if np.count_nonzero(m):
-            x = xd[m]
-            r = np.sqrt(dot2(x, x))
-            u[m] = -unit_rows(x) * np.minimum(r / p.dt, 1.0)[:, None]
+                approach &= ~start
+                n_approach = np.count_nonzero(approach)
+        if n_approach:
+            self._approach(approach, xd, xa, k)
+        u = np.where(approach[:, None], self.vel, 0.0)
+        pursue = phase == PURSUE
+        if np.count_nonzero(pursue):
+            u = np.where(pursue[:, None], self._pursue(xd, xa), u)
+        restart = phase == RESTART
+        if np.count_nonzero(restart):
+            r = np.sqrt(dot2(xd, xd))[:, None]
+            to_centre = -(xd / np.maximum(r, 1e-300)) * np.minimum(r / p.dt, 1.0)
+            u = np.where(restart[:, None], to_centre, u)
         return u
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
@@ -225,19 +229,18 @@ class AnalyticDefender(Policy):
         self.vel[rows] = self._aim(rows, xd0, xa[rows], np.zeros(len(rows), dtype=np.int64))
 
     def _approach(
-        self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
-    ) -> np.ndarray:
-        """The planned constant velocity while the attacker keeps to its predicted
-        radial path; re-aimed (:meth:`_aim`) when it strays, and on a path through
-        the centre at each leg."""
+        self, approach: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
+    ) -> None:
+        """Keep the planned constant velocity ``vel`` of the rows in ``approach`` while
+        the attacker keeps to its predicted radial path; re-aim (:meth:`_aim`) where it
+        strays, and on a path through the centre at each leg."""
         p = self.params
-        u = self.vel[rows]
-        pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0[rows]
+        pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0
         off = xa - pred
-        redo = (dot2(off, off) > (1e-5 * p.r_out) ** 2) | self.via_centre[rows]
+        redo = approach & ((dot2(off, off) > (1e-5 * p.r_out) ** 2) | self.via_centre)
         if np.count_nonzero(redo):
-            u[redo] = self._aim(rows[redo], xd[redo], xa[redo], k[redo])
-        return u
+            rows = np.flatnonzero(redo)
+            self._aim(rows, xd[rows], xa[rows], k[rows])
 
     def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Velocity that reaches the engagement point implied by the attacker's
@@ -281,8 +284,9 @@ class AnalyticDefender(Policy):
         self.log_ac_centre[rows, eng] = c
         self.log_ac_radius[rows, eng] = r
 
-    def _pursue(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
-        """eq. pursuit: (r_C(t0) + eps - r_C(t)) x_AD + nu y(t), normalised (Lemma 1).
+    def _pursue(self, xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
+        """eq. pursuit: (r_C(t0) + eps - r_C(t)) x_AD + nu y(t), normalised (Lemma 1),
+        for every row (the AC of the pursuit's start is ``ac_c0``, ``ac_r0``).
 
         Within one step of the attacker the law's guard term still pulls sideways
         (y(t) tends to x_A - x_C(t0), not 0), which in discrete time can step past
@@ -291,11 +295,9 @@ class AnalyticDefender(Policy):
         p = self.params
         c, r = apollonius_circle(xa, xd, p.nu)
         los = unit_rows(xa - xd)
-        y = c - self.ac_c0[rows]
-        w = (self.ac_r0[rows] + self.epsilon - r)[:, None] * los + p.nu * y
-        u = unit_rows(w)
+        w = (self.ac_r0 + self.epsilon - r)[:, None] * los + p.nu * (c - self.ac_c0)
         close = r / p.gamma <= p.capture_radius + (1.0 + p.nu) * p.dt
-        return np.where(close[:, None], los, u)
+        return np.where(close[:, None], los, unit_rows(w))
 
     # convenience for benchmarks and the CLI
     def planning_ms_per_arrival(self) -> float:

@@ -295,7 +295,7 @@ class BatchGame:
             raise RuntimeError("BatchGame.step() called before reset()")
         p0 = self.pos
         q = p0 + self._commands(u_d, u_a) * self._speed
-        quiet = self._quiet(p0, q)
+        quiet, inside = self._quiet(p0, q)
         # np.count_nonzero is a much cheaper any()/all() than the ndarray methods on the
         # small masks of the hot loop (here and in the agents)
         if self._all_live and np.count_nonzero(quiet) == quiet.size:
@@ -305,18 +305,20 @@ class BatchGame:
             self.t_steps += 1
             self._t_max += 1
             return self._nothing
-        return self._step_exact(p0, q, quiet)
+        return self._step_exact(p0, q, quiet, inside)
 
-    def _quiet(self, p0: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def _quiet(self, p0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Games whose move ``p0 -> q`` surely touches no wall, outer arc, target or
         other player, and does not time out: for them the exact step returns ``q``.
+        Also ``(2, B)``: which players' moves cross no wall line (``None`` when not
+        computed), so the exact step can skip the wall sliding.
 
         Conservative guards: a segment can enter the target (capture disc) only if
         it ends within one step's length of it.
         """
         b = self.batch_size
         if not self.fast_path or self._t_max + 1 >= self._max_steps:
-            return np.zeros(b, dtype=bool)
+            return np.zeros(b, dtype=bool), None
         phi = self.params.phi
         # (elementwise over the two players rather than axis reductions: cheaper at
         # small batch sizes)
@@ -331,7 +333,7 @@ class BatchGame:
         rel = q[1] - q[0]
         quiet = inside[0] & inside[1] & (np.maximum(r2[0], r2[1]) <= self._r_out2)
         quiet &= (r2[1] > self._breach_guard2) & (dot2(rel, rel) > self._capture_guard2)
-        return quiet
+        return quiet, inside
 
     def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:
         """Validated ``(2, B, 2)`` commands; rows of norm > 1 scaled to norm 1."""
@@ -360,35 +362,46 @@ class BatchGame:
                     s1 = math.sqrt(n1)
                     u[1, 0] = x1 / s1, y1 / s1
                 return u
-        else:
-            with np.errstate(over="ignore", invalid="ignore"):  # NaN, inf: checked below
-                small = dot2(u, u).max() <= _UNIT2
-            if small:
+        elif u.max() < 1e150 and u.min() > -1e150:  # finite, and squares cannot overflow
+            uu = u * u
+            n2 = uu[..., 0] + uu[..., 1]  # dot2(u, u), bit for bit
+            if n2.max() <= _UNIT2:
                 return u
+            # the arithmetic of _scale_to_unit, on the rows of norm > 1 only
+            n2 = n2.ravel()
+            rows = np.flatnonzero(n2 > _UNIT2)
+            u2 = u.reshape(2 * b, 2)
+            u2[rows] /= np.sqrt(n2[rows])[:, None]
+            return u
         u[0] = validate_actions(u[0], b, "defender")
         u[1] = validate_actions(u[1], b, "attacker")
         return u
 
-    def _step_exact(self, p0: np.ndarray, q: np.ndarray, quiet: np.ndarray) -> StepResult:
+    def _step_exact(
+        self, p0: np.ndarray, q: np.ndarray, quiet: np.ndarray, inside: np.ndarray | None
+    ) -> StepResult:
         """The general step for the games not proven quiet: wall sliding, swept event
         tests, timeouts, arrivals. Quiet games just take their move."""
         p = self.params
         b = self.batch_size
-        live = ~self.done
-        if not self._all_live:
+        if self._all_live:
+            live: np.ndarray | int = 1
+            rows = np.flatnonzero(~quiet)
+        else:
+            live = ~self.done
             q[:, ~live] = p0[:, ~live]
-        rows = np.flatnonzero(~quiet & live)
+            rows = np.flatnonzero(~quiet & live)
         m = len(rows)
-        event = np.zeros(b, dtype=np.int64)
-        event_point = np.zeros((b, 2))
-        terminated = np.zeros(b, dtype=bool)
+        hit_rows = rows[:0]
         if m:
             a0 = p0[:, rows]
-            # both players slide along the walls; the defender also along the outer arc
-            a1 = slide_in_sector(
-                a0.reshape(2 * m, 2), q[:, rows].reshape(2 * m, 2), p.phi, self._apex
-            )
-            a1 = a1.reshape(2, m, 2)
+            a1 = q[:, rows]
+            # both players slide along the walls (skipped if no move crosses a wall
+            # line); the defender also along the outer arc
+            if inside is None or np.count_nonzero(inside[:, rows]) < 2 * m:
+                a1 = slide_in_sector(
+                    a0.reshape(2 * m, 2), a1.reshape(2 * m, 2), p.phi, self._apex
+                ).reshape(2, m, 2)
             a1[0] = clamp_to_disc(a1[0], self._r_out)
             q[:, rows] = a1
             xd0, xa0, xd1, xa1 = a0[0], a0[1], a1[0], a1[1]
@@ -404,39 +417,56 @@ class BatchGame:
             seg1[1:] = xa1
             lam_c, lam_b, lam_e = _crossing(seg0, seg1, self._event_r2, self._event_sign)
             lam = np.minimum(lam_b, lam_e)
-            cap = lam_c <= np.minimum(lam, 1.0)
-            ev = np.where(lam_b <= lam_e, Event.BREACH, Event.EVASION)
-            ev[lam > 1.0] = Event.NONE
-            ev[cap] = Event.CAPTURE
-            # a timeout ends an engagement only if nothing else did
-            ev[(ev == Event.NONE) & (self.t_steps[rows] + 1 >= self._max_steps)] = Event.TIMEOUT
-            hit = ev > 0
+            lam1 = np.minimum(lam, 1.0)
+            cap = lam_c <= lam1
+            hit = cap | (lam <= 1.0)
+            if self._t_max + 1 >= self._max_steps:
+                # a timeout ends an engagement only if nothing else did
+                hit |= self.t_steps[rows] + 1 >= self._max_steps
             if np.count_nonzero(hit):
-                lam_ev = np.where(cap, lam_c, np.minimum(lam, 1.0))[hit, None]
-                r_hit = rows[hit]
-                event[r_hit] = ev[hit]
-                event_point[r_hit] = xa0[hit] + lam_ev * (xa1[hit] - xa0[hit])
+                h = np.flatnonzero(hit)
+                hit_rows = rows[h]
+                cap, lam_c, lam1 = cap[h], lam_c[h], lam1[h]
+                ev = np.where(
+                    cap,
+                    Event.CAPTURE,
+                    np.where(
+                        lam[h] > 1.0,
+                        Event.TIMEOUT,
+                        np.where(lam_b[h] <= lam_e[h], Event.BREACH, Event.EVASION),
+                    ),
+                )
+                lam_ev = np.where(cap, lam_c, lam1)[:, None]
+                point = xa0[h] + lam_ev * (xa1[h] - xa0[h])
         self.pos = q
         self.steps += live
         self.t_steps += live
-        ended = event > 0
-        if np.count_nonzero(ended):
-            idx = np.flatnonzero(ended)
-            self.counts[idx, event[idx]] += 1  # idx has no repeats
-            self.engagement[idx] += 1
-            fin = self.engagement[idx] >= p.num_attackers
-            go = idx[~fin]
-            if go.size:
-                self._spawn(go)
-            if np.count_nonzero(fin):
-                last = idx[fin]
-                terminated[last] = True
-                self.done[last] = True
-                # the last attacker stays where its engagement ended (inside the bounds)
-                self.pos[1, last] = event_point[last]
-                self.t_steps[last] = 0
-                self._remaining[last] = 0.0
-                self._all_live = False
+        if not hit_rows.size:
+            if self._all_live or np.count_nonzero(live):
+                self._t_max += 1
+            return self._nothing
+        # engagements ended in the games hit_rows (sorted, no repeats)
+        event = np.zeros(b, dtype=np.int64)
+        event_point = np.zeros((b, 2))
+        terminated = np.zeros(b, dtype=bool)
+        event[hit_rows] = ev
+        event_point[hit_rows] = point
+        idx = hit_rows
+        self.counts[idx, ev] += 1
+        self.engagement[idx] += 1
+        fin = self.engagement[idx] >= p.num_attackers
+        go = idx[~fin]
+        if go.size:
+            self._spawn(go)
+        if np.count_nonzero(fin):
+            last = idx[fin]
+            terminated[last] = True
+            self.done[last] = True
+            # the last attacker stays where its engagement ended (inside the bounds)
+            self.pos[1, last] = event_point[last]
+            self.t_steps[last] = 0
+            self._remaining[last] = 0.0
+            self._all_live = False
         self._t_max = int(self.t_steps.max())
         reward = (event == Event.CAPTURE).astype(np.float64)
         return StepResult(

@@ -137,31 +137,39 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     crossing closer than this to the apex passes round it (the corner is rounded),
     so a player that reached the apex up to rounding can turn round it.
     """
-    sp = wall_sides(p, phi)
-    sq = wall_sides(q, phi)
+    sp, sq = _wall_sides_rows(p, phi), _wall_sides_rows(q, phi)
     # a start that slid onto a wall may sit a rounding error outside it
-    cross = ((sp[0] >= -_ON_WALL) & (sq[0] < 0.0)) | ((sp[1] >= -_ON_WALL) & (sq[1] < 0.0))
+    c = (sp >= -_ON_WALL) & (sq < 0.0)
+    cross = c[:, 0] | c[:, 1]
     if not np.count_nonzero(cross):
         return q
     rows = np.flatnonzero(cross)
     q = q.copy()
-    q[rows] = _slide_rows(p[rows], q[rows], phi, apex)
+    q[rows] = _slide_rows(p[rows], q[rows], sp[rows], sq[rows], phi, apex)
     return q
 
 
-def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float, apex: float) -> np.ndarray:
-    """:func:`slide_in_sector` for rows whose move crosses a wall line.
+def _wall_sides_rows(x: np.ndarray, phi: float) -> np.ndarray:
+    """:func:`wall_sides` of ``x`` (B, 2) as one ``(B, 2)`` array (the same bits)."""
+    _, n = wall_frames(phi)
+    return x[:, 0:1] * n[:, 0] + x[:, 1:2] * n[:, 1]
+
+
+def _slide_rows(
+    p: np.ndarray, q: np.ndarray, sp: np.ndarray, sq: np.ndarray, phi: float, apex: float
+) -> np.ndarray:
+    """:func:`slide_in_sector` for rows whose move crosses a wall line (``sp``, ``sq``:
+    their wall sides).
 
     Elementwise arithmetic only (no BLAS products), so a row's result does not
     depend on how many rows are processed with it.
     """
     w, _ = wall_frames(phi)
-    sp = np.stack(wall_sides(p, phi), axis=1)  # (m, 2) signed distances to the wall lines
-    sq = np.stack(wall_sides(q, phi), axis=1)
     # the move goes from the inner side (or on the line) to strictly beyond it
     crossing = (sp >= -_ON_WALL) & (sq < np.minimum(sp, 0.0))
-    lam = np.full(sp.shape, np.inf)
-    lam[crossing] = np.maximum(sp[crossing], 0.0) / (sp[crossing] - sq[crossing])
+    # (where not crossing, sp - sq may be 0: divide by 1 there, the value is unused)
+    lam = np.maximum(sp, 0.0) / np.where(crossing, sp - sq, 1.0)
+    lam = np.where(crossing, lam, np.inf)
     lam_c = np.minimum(lam, 1.0)
     d = q - p
     hit_x = p[:, 0:1] + lam_c * d[:, 0:1]
@@ -170,14 +178,15 @@ def _slide_rows(p: np.ndarray, q: np.ndarray, phi: float, apex: float) -> np.nda
     # only the rays, not their extensions; a crossing at the apex itself blocks
     # nothing unless the move ends outside, which the projection below handles
     lam = np.where(s_hit > apex, lam, np.inf)
-    k = np.argmin(lam, axis=1)
-    wall = np.isfinite(lam[np.arange(len(k)), k])
-    if wall.any():
+    # the wall crossed first (the first on a tie)
+    k = (lam[:, 1] < lam[:, 0]).astype(np.intp)
+    wall = np.minimum(lam[:, 0], lam[:, 1]) < np.inf
+    if np.count_nonzero(wall):
         kk = k[wall]
         s = np.maximum(dot2(q[wall], w[kk]), 0.0)
         q[wall] = s[:, None] * w[kk]
     outside = ~in_sector(q, phi, tol=0.0)
-    if outside.any():
+    if np.count_nonzero(outside):
         q[outside] = _project_to_sector(q[outside], phi)
     return q
 

@@ -218,39 +218,39 @@ def stackelberg_simplified(
     far = np.abs(th_d - ta) > math.pi  # the non-convex rule (only when phi > pi/2)
     start_ok = np.hypot(xr[:, 0] - params.r_out, yr[:, 0]) >= params.rho_a - tol
     step = table.psi[1] - table.psi[0]
-    parts = []
-    for sg in (side, -side):
-        sg = sg[:, None]
-        ddx = cand.ex - xr
-        ddy = sg * cand.ey - yr
-        deficit = np.sqrt(ddx * ddx + ddy * ddy) - cand.tau
-        if params.phi > math.pi / 2:
-            via = cand.r_eng + np.hypot(xr, yr) + via_centre_slack - cand.tau
-            if nonconvex == "geodesic":
-                far_c = np.abs(th_d[:, None] - (ta[:, None] + sg * cand.phi_eng)) > math.pi
-                deficit = np.where(far_c, via, deficit)
-            elif nonconvex == "cap":
-                deficit = np.where(far[:, None], np.inf, deficit)
-            else:
-                deficit = np.where(far[:, None], via, deficit)
-        abs_psi = np.abs(wrap(ta[:, None] + sg * cand.psi_rel))  # wide cones: |psi| may pass pi
-        value = uniform_interp(abs_psi, 0.0, step, table.value)
-        ok = (np.abs(ta[:, None] + sg * cand.phi_eng) <= params.phi + 1e-12) & (
-            abs_psi <= table.psi_max
+    # (B, n, 2) arrays, the sign of theta last (index 0: the defender's side); values
+    # that do not depend on the sign stay (B, n, 1) and broadcast
+    sg = np.stack((side, -side), axis=-1)[:, None, :]
+    ta3 = ta[:, None, None]
+    xr3, yr3 = xr[:, :, None], yr[:, :, None]
+    tau, phi_eng = cand.tau[:, None], cand.phi_eng[:, None]
+    ddx = cand.ex[:, None] - xr3
+    ddy = sg * cand.ey[:, None] - yr3
+    deficit = np.sqrt(ddx * ddx + ddy * ddy) - tau
+    if params.phi > math.pi / 2:
+        via = cand.r_eng[:, None] + np.hypot(xr3, yr3) + via_centre_slack - tau
+        if nonconvex == "geodesic":
+            far_c = np.abs(th_d[:, None, None] - (ta3 + sg * phi_eng)) > math.pi
+            deficit = np.where(far_c, via, deficit)
+        elif nonconvex == "cap":
+            deficit = np.where(far[:, None, None], np.inf, deficit)
+        else:
+            deficit = np.where(far[:, None, None], via, deficit)
+    abs_psi = np.abs(wrap(ta3 + sg * cand.psi_rel[:, None]))  # wide cones: |psi| may pass pi
+    value = uniform_interp(abs_psi, 0.0, step, table.value)
+    ok = (np.abs(ta3 + sg * phi_eng) <= params.phi + 1e-12) & (abs_psi <= table.psi_max)
+    if not cand.escape_ok:
+        ok &= np.stack(
+            [_tangent_escape_exact(params, cand, ta, sgn[:, None]) for sgn in (side, -side)],
+            axis=-1,
         )
-        if not cand.escape_ok:
-            ok &= _tangent_escape_exact(params, cand, ta, sg)
-        if unsensed:
-            # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex in
-            # t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
-            # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
-            t = np.maximum(cand.tau, 1e-12)  # tau = 0 (tau1* < 0) is reachable only in place
-            rate = cand.dx * (ddx / t + params.nu) + sg * cand.dy * (ddy / t)
-            ok &= (rate <= tol - sense_margin) & start_ok[:, None]
-        parts.append((value, ok, deficit))
-    value = np.stack([q[0] for q in parts], axis=-1)  # (B, n, 2)
-    ok = np.stack([q[1] for q in parts], axis=-1)
-    deficit = np.stack([q[2] for q in parts], axis=-1)
+    if unsensed:
+        # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex in
+        # t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
+        # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
+        t = np.maximum(tau, 1e-12)  # tau = 0 (tau1* < 0) is reachable only in place
+        rate = cand.dx[:, None] * (ddx / t + params.nu) + sg * cand.dy[:, None] * (ddy / t)
+        ok &= (rate <= tol - sense_margin) & start_ok[:, None, None]
     feasible = ok & (deficit <= tol)
     capturable = feasible.reshape(B, -1).any(axis=1)
     v = np.where(feasible, value, -np.inf).reshape(B, -1)
