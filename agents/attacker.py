@@ -96,13 +96,14 @@ class AnalyticAttacker(Policy):
             n = p.num_attackers
             eng = np.clip(n - np.rint(o[rows, 6] * n), 0, n - 1).astype(np.int64)
             self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng)
-        u = self.cmd.copy()
         hold = self.mode == CAPTURE
-        if np.count_nonzero(hold):
-            # capture points are reached and held: slow down on the last step
-            to_goal = self.goal[hold] - xa[hold]
-            u[hold] *= np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)[:, None]
-        return u
+        if not np.count_nonzero(hold):
+            return self.cmd.copy()
+        # capture points are reached and held: slow down on the last step (computed on
+        # the whole batch, which is cheaper than picking the rows at these sizes)
+        to_goal = self.goal - xa
+        slow = np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)
+        return self.cmd * np.where(hold, slow, 1.0)[:, None]
 
     def _decide(self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray) -> None:
         p = self.params

@@ -153,10 +153,11 @@ class AnalyticDefender(Policy):
         phase = self.phase
         approach = phase == APPROACH
         n_approach = np.count_nonzero(approach)
+        d = xa - xd
+        d2 = dot2(d, d)
         if n_approach:
             # full information starts when the attacker senses us, or at the planned time
-            d = xa - xd
-            sensed = dot2(d, d) <= p.rho_a**2 * (1.0 + 1e-9)
+            sensed = d2 <= p.rho_a**2 * (1.0 + 1e-9)
             start = approach & (sensed | (k >= self.k_eng))
             if np.count_nonzero(start):
                 rows = np.flatnonzero(start)
@@ -171,7 +172,7 @@ class AnalyticDefender(Policy):
         u = np.where(approach[:, None], self.vel, 0.0)
         pursue = phase == PURSUE
         if np.count_nonzero(pursue):
-            u = np.where(pursue[:, None], self._pursue(xd, xa), u)
+            u = np.where(pursue[:, None], self._pursue(xd, xa, d, np.sqrt(d2)), u)
         restart = phase == RESTART
         if np.count_nonzero(restart):
             r = np.sqrt(dot2(xd, xd))[:, None]
@@ -284,17 +285,20 @@ class AnalyticDefender(Policy):
         self.log_ac_centre[rows, eng] = c
         self.log_ac_radius[rows, eng] = r
 
-    def _pursue(self, xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
+    def _pursue(
+        self, xd: np.ndarray, xa: np.ndarray, d: np.ndarray, dist: np.ndarray
+    ) -> np.ndarray:
         """eq. pursuit: (r_C(t0) + eps - r_C(t)) x_AD + nu y(t), normalised (Lemma 1),
-        for every row (the AC of the pursuit's start is ``ac_c0``, ``ac_r0``).
+        for every row (the AC of the pursuit's start is ``ac_c0``, ``ac_r0``; ``d`` is
+        ``xa - xd``, ``dist`` its length).
 
         Within one step of the attacker the law's guard term still pulls sideways
         (y(t) tends to x_A - x_C(t0), not 0), which in discrete time can step past
         the attacker; there the defender heads straight at it.
         """
         p = self.params
-        c, r = apollonius_circle(xa, xd, p.nu)
-        los = unit_rows(xa - xd)
+        c, r = apollonius_circle(xa, xd, p.nu, dist)
+        los = d / np.maximum(dist, 1e-300)[:, None]  # unit_rows(d), its norm known
         w = (self.ac_r0 + self.epsilon - r)[:, None] * los + p.nu * (c - self.ac_c0)
         close = r / p.gamma <= p.capture_radius + (1.0 + p.nu) * p.dt
         return np.where(close[:, None], los, unit_rows(w))

@@ -215,6 +215,7 @@ class BatchGame:
         self._event_r2 = np.square(radii)[:, None]
         self._event_sign = np.array([1.0, 1.0, -1.0])[:, None]
         self._all_live = False
+        self._all_rows = np.arange(b)
         self._t_max = 0
         self._remaining = np.zeros(b)
         # the same constants as geometry.wall_sides, so both tests agree to the bit
@@ -393,9 +394,14 @@ class BatchGame:
             rows = np.flatnonzero(~quiet & live)
         m = len(rows)
         hit_rows = rows[:0]
+        # when most games are not quiet, step them all rather than gather and scatter
+        # rows: the exact step returns a quiet game's move bit for bit
+        full = self._all_live and 2 * m > b
+        if full:
+            rows, m = self._all_rows, b
         if m:
-            a0 = p0[:, rows]
-            a1 = q[:, rows]
+            a0 = p0 if full else p0[:, rows]
+            a1 = q if full else q[:, rows]
             # both players slide along the walls (skipped if no move crosses a wall
             # line); the defender also along the outer arc
             if inside is None or np.count_nonzero(inside[:, rows]) < 2 * m:
@@ -403,7 +409,10 @@ class BatchGame:
                     a0.reshape(2 * m, 2), a1.reshape(2 * m, 2), p.phi, self._apex
                 ).reshape(2, m, 2)
             a1[0] = clamp_to_disc(a1[0], self._r_out)
-            q[:, rows] = a1
+            if full:
+                q = a1
+            else:
+                q[:, rows] = a1
             xd0, xa0, xd1, xa1 = a0[0], a0[1], a1[0], a1[1]
             # Swept events on the motion segments, solved together: capture (relative
             # position enters the capture disc), breach (attacker enters the target

@@ -53,17 +53,23 @@ def angle(x: np.ndarray) -> np.ndarray:
     return np.arctan2(x[..., 1], x[..., 0])
 
 
-def apollonius_circle(xa: np.ndarray, xd: np.ndarray, nu: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centre ``alpha xa - beta xd`` and radius ``gamma |xa - xd|`` (eq. AC)."""
+def apollonius_circle(
+    xa: np.ndarray, xd: np.ndarray, nu: float, distance: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centre ``alpha xa - beta xd`` and radius ``gamma |xa - xd|`` (eq. AC).
+
+    ``distance``: ``|xa - xd|`` (as ``sqrt(dot2(d, d))``) when the caller has it already.
+    """
     xa = np.asarray(xa, dtype=np.float64)
     xd = np.asarray(xd, dtype=np.float64)
     alpha = 1.0 / (1.0 - nu * nu)
     gamma = nu * alpha
     beta = nu * gamma
     centre = alpha * xa - beta * xd
-    d = xa - xd
-    radius = gamma * np.sqrt(dot2(d, d))
-    return centre, radius
+    if distance is None:
+        d = xa - xd
+        distance = np.sqrt(dot2(d, d))
+    return centre, gamma * distance
 
 
 @functools.lru_cache(maxsize=64)

@@ -40,8 +40,9 @@ def as_array(name: str, x: object, *, allow_inf: bool = False) -> np.ndarray:
         arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be an array of real numbers: {exc}") from None
-    bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
-    if bad.any():
+    good = ~np.isnan(arr) if allow_inf else np.isfinite(arr)
+    if np.count_nonzero(good) < good.size:
+        bad = ~good
         raise ValueError(f"{name} must be finite, got {arr[bad].ravel()[:3]} ...")
     return arr
 
@@ -91,7 +92,7 @@ def uniform_interp(x: np.ndarray, x0: float, step: float, values: np.ndarray) ->
     n = values.shape[0]
     if n == 1 or step <= 0.0:
         return np.full(np.shape(x), values[0])
-    u = np.clip((x - x0) / step, 0.0, n - 1.0)
+    u = np.minimum(np.maximum((x - x0) / step, 0.0), n - 1.0)  # np.clip, without its overhead
     k = np.minimum(u.astype(np.intp), n - 2)
     f = u - k
     v0 = values[k]

@@ -305,9 +305,11 @@ def capture_table_lookup(
     a = np.abs(psi)
     step = table.psi[1] - table.psi[0]
     value = uniform_interp(a, 0.0, step, table.value)
-    k = np.clip(np.rint(a / step).astype(np.intp), 0, table.psi.size - 1)
+    k = np.minimum(np.rint(a / step).astype(np.intp), table.psi.size - 1)  # a >= 0
     base = table.point[k]
     rr = hypot2(base)
-    ang = np.clip(np.arctan2(base[..., 1], base[..., 0]) + (a - table.psi[k]), -phi, phi)
+    ang = np.minimum(
+        np.maximum(np.arctan2(base[..., 1], base[..., 0]) + (a - table.psi[k]), -phi), phi
+    )
     ang = np.where(psi < 0.0, -ang, ang)
     return value, rr[..., None] * unit(ang)

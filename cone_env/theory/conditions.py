@@ -90,7 +90,7 @@ def distance_to_target(params: GameParams, x: np.ndarray) -> np.ndarray:
     d = np.where(ang <= params.phi, np.maximum(r - params.r0, 0.0), np.inf)
     for sgn in (1.0, -1.0):
         w = unit(sgn * params.phi)
-        s = np.clip(x[..., 0] * w[0] + x[..., 1] * w[1], 0.0, params.r0)
+        s = np.minimum(np.maximum(x[..., 0] * w[0] + x[..., 1] * w[1], 0.0), params.r0)
         d = np.minimum(d, np.hypot(x[..., 0] - s * w[0], x[..., 1] - s * w[1]))
     return d
 
