@@ -208,6 +208,7 @@ class BatchGame:
         # no breach (capture) is possible within a step that ends farther than these
         self._breach_guard2 = (params.r0 + params.nu * params.dt) ** 2
         self._capture_guard2 = (params.capture_radius + (1.0 + params.nu) * params.dt) ** 2
+        self._capture_reach = params.capture_radius + 1e-9 * params.r_out
         # radii and directions of the three swept tests: capture, breach, evasion
         # (the outer radius is inflated by 1e-12 so an attacker placed on the arc
         # by rounding is not counted as leaving it)
@@ -314,8 +315,9 @@ class BatchGame:
         Also ``(2, B)``: which players' moves cross no wall line (``None`` when not
         computed), so the exact step can skip the wall sliding.
 
-        Conservative guards: a segment can enter the target (capture disc) only if
-        it ends within one step's length of it.
+        Conservative guards: a segment can enter the target only if it ends within
+        one step's length of it, and the capture disc only if the relative position
+        ends within its own move's length of it.
         """
         b = self.batch_size
         if not self.fast_path or self._t_max + 1 >= self._max_steps:
@@ -332,8 +334,18 @@ class BatchGame:
             inside = ((sq[0] >= 0.0) | (sp[0] < -1e-9)) & ((sq[1] >= 0.0) | (sp[1] < -1e-9))
         r2 = dot2(q, q)
         rel = q[1] - q[0]
+        rel2 = dot2(rel, rel)
         quiet = inside[0] & inside[1] & (np.maximum(r2[0], r2[1]) <= self._r_out2)
-        quiet &= (r2[1] > self._breach_guard2) & (dot2(rel, rel) > self._capture_guard2)
+        quiet &= r2[1] > self._breach_guard2
+        near = rel2 <= self._capture_guard2
+        if np.count_nonzero(near):
+            # a chase closes slowly: the relative position moved by |e| in this step, so
+            # it stayed out of the capture disc if it ends beyond capture_radius + |e|
+            # (with a margin far above rounding)
+            e = rel - (p0[1] - p0[0])
+            reach = self._capture_reach + np.sqrt(dot2(e, e))
+            near &= rel2 <= reach * reach
+        quiet &= ~near
         return quiet, inside
 
     def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:

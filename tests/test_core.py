@@ -524,6 +524,44 @@ def test_fast_path_changes_nothing(phi: float) -> None:
     assert exact_steps > 0.3 * 3 * n  # and the walls / events were visited often
 
 
+def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
+    # The defender follows a fleeing attacker at closing speed (1 - nu) per unit time:
+    # the quiet test must skip the exact step while the relative position cannot reach
+    # the capture disc in the step, and the capture itself must match the exact step.
+    p = GameParams(num_attackers=2, capture_radius=0.05, dt=0.05)
+    fast, slow = BatchGame(p, 1), BatchGame(p, 1)
+    slow.fast_path = False
+    for g in (fast, slow):
+        g.reset(0)
+        g.pos[0, 0] = (8.0, 0.0)
+        g.pos[1, 0] = (8.3, 0.0)
+    calls = 0
+    orig = fast._step_exact
+
+    def counting(*args):
+        nonlocal calls
+        calls += 1
+        return orig(*args)
+
+    fast._step_exact = counting  # type: ignore[method-assign]
+    u_d, u_a = np.array([[1.0, 0.0]]), np.array([[1.0, 0.0]])
+    steps = 0
+    while True:
+        dist = fast.pos[1, 0, 0] - fast.pos[0, 0, 0]
+        rf, rs = fast.step(u_d, u_a), slow.step(u_d, u_a)
+        steps += 1
+        assert fast.pos.tobytes() == slow.pos.tobytes()
+        assert rf.event_point.tobytes() == rs.event_point.tobytes()
+        if rs.event[0]:
+            break
+        # the coarse guard (capture_radius + (1 + nu) dt = 0.1425) alone would go exact here
+        if dist > p.capture_radius + 2 * (1 - p.nu) * p.dt:
+            assert calls == 0, f"exact step taken at distance {dist}"
+    assert rf.event[0] == rs.event[0] == Event.CAPTURE
+    assert steps > 30  # the chase closes at 0.0075 a step from 0.3
+    assert calls <= 3
+
+
 # --------------------------------------------------------------- invariants
 @pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
 def test_invariants_over_random_episodes(phi: float) -> None:
