@@ -28,7 +28,7 @@ import numpy as np
 from agents.defender import warn_once
 from cone_env.geometry import apollonius_circle, dot2, unit, unit_rows
 from cone_env.params import GameParams
-from cone_env.policy import Policy
+from cone_env.policy import Policy, engagement_index
 from cone_env.theory import (
     capture_point,
     capture_table,
@@ -93,8 +93,7 @@ class AnalyticAttacker(Policy):
         decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
         if np.count_nonzero(decide):
             rows = np.flatnonzero(decide)
-            n = p.num_attackers
-            eng = np.clip(n - np.rint(o[rows, 6] * n), 0, n - 1).astype(np.int64)
+            eng = engagement_index(o[rows], p.num_attackers)
             self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng)
         hold = self.mode == CAPTURE
         if not np.count_nonzero(hold):
@@ -111,13 +110,17 @@ class AnalyticAttacker(Policy):
         breach = distance_to_target(p, c) < r - self.tol
         evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
         capture = ~breach & ~evade
-        goal = np.zeros((len(rows), 2))
-        if breach.any():
-            goal[breach] = _nearest_target_point(p, c[breach])
-        if evade.any():
-            goal[evade] = _nearest_outer_point(p, c[evade])
-        if capture.any():
-            goal[capture] = self._capture_points(c[capture], r[capture])
+        n_capture = np.count_nonzero(capture)
+        if n_capture == len(rows):  # the common case: the defender offers a capture
+            goal = self._capture_points(c, r)
+        else:
+            goal = np.zeros((len(rows), 2))
+            if np.count_nonzero(breach):
+                goal[breach] = _nearest_target_point(p, c[breach])
+            if np.count_nonzero(evade):
+                goal[evade] = _nearest_outer_point(p, c[evade])
+            if n_capture:
+                goal[capture] = self._capture_points(c[capture], r[capture])
         mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
         self.mode[rows] = mode
         self.goal[rows] = goal
@@ -134,13 +137,15 @@ class AnalyticAttacker(Policy):
         tangent = (np.abs(np.sqrt(dot2(c, c)) - (p.r0 + p.ac_radius)) < tol) & (
             np.abs(r - p.ac_radius) < tol
         )
+        n_tangent = np.count_nonzero(tangent)
+        if n_tangent == len(c):  # the common case, without the row picking
+            return capture_table_lookup(self._table, np.arctan2(c[:, 1], c[:, 0]), p.phi)[1]
         out = np.zeros_like(c)
-        if tangent.any():
+        if n_tangent:
             _, out[tangent] = capture_table_lookup(
                 self._table, np.arctan2(c[tangent, 1], c[tangent, 0]), p.phi
             )
-        if (~tangent).any():
-            out[~tangent], _ = capture_point(p, c[~tangent], r[~tangent])
+        out[~tangent], _ = capture_point(p, c[~tangent], r[~tangent])
         return out
 
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from cone_env.geometry import apollonius_circle, dot2, unit, unit_rows
 from cone_env.params import GameParams
-from cone_env.policy import Policy
+from cone_env.policy import Policy, engagement_index
 from cone_env.theory import stackelberg_full, stackelberg_simplified
 
 __all__ = ["AnalyticDefender"]
@@ -181,14 +181,13 @@ class AnalyticDefender(Policy):
         return u
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
-        n = self.params.num_attackers
-        return np.clip(n - np.rint(obs[:, 6] * n), 0, n - 1).astype(np.int64)
+        return engagement_index(obs, self.params.num_attackers)
 
     # --------------------------------------------------------------- phases
     def _plan(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, eng: np.ndarray) -> None:
         p = self.params
         xd0 = xd[rows]
-        ta0 = np.clip(np.arctan2(xa[rows, 1], xa[rows, 0]), -p.phi, p.phi)
+        ta0 = np.minimum(np.maximum(np.arctan2(xa[rows, 1], xa[rows, 0]), -p.phi), p.phi)
         t0 = time.perf_counter()
         # discrete-time slack: stopping on the centre costs up to a step; an aim a hair
         # inside the sensing circle must not be reached a step early

@@ -27,6 +27,7 @@ __all__ = [
     "ObsView",
     "Policy",
     "SB3Adapter",
+    "engagement_index",
     "make_policy",
     "policy_seeds",
 ]
@@ -67,6 +68,14 @@ class ObsView:
             t=np.rint(obs[:, 5] * params.max_engagement_time / params.dt) * params.dt,
             remaining=np.rint(obs[:, 6] * params.num_attackers),
         )
+
+
+def engagement_index(obs: np.ndarray, num_attackers: int) -> np.ndarray:
+    """Index of the current engagement of each row, read from the observations'
+    "attackers remaining" entry (column 6); clamped to the episode."""
+    n = num_attackers
+    # np.minimum/np.maximum rather than np.clip: the same values, less overhead
+    return np.minimum(np.maximum(n - np.rint(obs[:, 6] * n), 0), n - 1).astype(np.int64)
 
 
 def policy_seeds(game_seeds: Sequence[int], role: str) -> list[int]:

@@ -183,6 +183,7 @@ def bench_evaluator(quick: bool) -> list[Row]:
             us_per_env_step=1e6 * wall / res.env_steps,
         )
     )
+    rows += _evaluator_parts(trials, 50 if not quick else arrivals)
     # the same policies through the AEC env, one game at a time
     p = GameParams(num_attackers=3 if quick else 10)
     pol = {r: make_policy("analytic", r, p) for r in ("defender", "attacker")}
@@ -210,6 +211,58 @@ def bench_evaluator(quick: bool) -> list[Row]:
         )
     )
     return rows
+
+
+def _evaluator_parts(trials: int, arrivals: int) -> list[Row]:
+    """Where an evaluator step goes: the real ``evaluate`` run with timers wrapped round
+    the core's ``observe`` and ``step`` and each policy's ``act`` (planning is timed by
+    the defender itself)."""
+    from agents import AnalyticAttacker, AnalyticDefender
+    from cone_env.evaluate import evaluate
+
+    p = GameParams(num_attackers=arrivals)
+    pol_d, pol_a = AnalyticDefender(p), AnalyticAttacker(p)
+    spent = {"observe": 0.0, "step": 0.0, "defender": 0.0, "attacker": 0.0}
+    calls = {"step": 0}
+
+    def timing(fn: Callable[..., Any], key: str) -> Callable[..., Any]:
+        def wrapped(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            spent[key] += time.perf_counter() - t0
+            calls[key] = calls.get(key, 0) + 1
+            return out
+
+        return wrapped
+
+    patched = {"observe": BatchGame.observe, "step": BatchGame.step}
+    try:
+        BatchGame.observe = timing(patched["observe"], "observe")  # type: ignore[method-assign]
+        BatchGame.step = timing(patched["step"], "step")  # type: ignore[method-assign]
+        pol_d.act = timing(pol_d.act, "defender")  # type: ignore[method-assign]
+        pol_a.act = timing(pol_a.act, "attacker")  # type: ignore[method-assign]
+        evaluate(pol_d, pol_a, params=p, trials=trials, seed=0)
+    finally:
+        BatchGame.observe, BatchGame.step = patched["observe"], patched["step"]  # type: ignore[method-assign]
+    n = calls["step"]
+    plan = pol_d.planning_time_s
+    parts = {
+        "core step": spent["step"],
+        "observations": spent["observe"],
+        "defender act without planning": spent["defender"] - plan,
+        "defender planning": plan,
+        "attacker act": spent["attacker"],
+    }
+    return [
+        _row(
+            f"evaluator {trials} x {arrivals}, per lock-step step: {name}",
+            1e6 * t / n,
+            "us",
+            "",
+            steps=n,
+        )
+        for name, t in parts.items()
+    ]
 
 
 # -------------------------------------------------------------------- planning

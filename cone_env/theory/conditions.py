@@ -15,6 +15,7 @@ the sin^2 rewritings (eq. critical_theta ... critical_theta_guard').
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -82,14 +83,20 @@ def _xc_sq(params: GameParams, a: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return (a - br) ** 2 + 4.0 * a * br * s2
 
 
+@functools.lru_cache(maxsize=64)
+def _wall_units(phi: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``unit(phi)`` and ``unit(-phi)``, the wall directions, cached (hot in the agents)."""
+    up, down = unit(phi), unit(-phi)
+    return (float(up[0]), float(up[1])), (float(down[0]), float(down[1]))
+
+
 def distance_to_target(params: GameParams, x: np.ndarray) -> np.ndarray:
     """Exact distance from points ``x`` (..., 2) to the target R_T (eq. guard_condition)."""
     x = as_points("x", x)
     r = hypot2(x)
     ang = np.abs(np.arctan2(x[..., 1], x[..., 0]))
     d = np.where(ang <= params.phi, np.maximum(r - params.r0, 0.0), np.inf)
-    for sgn in (1.0, -1.0):
-        w = unit(sgn * params.phi)
+    for w in _wall_units(params.phi):
         s = np.minimum(np.maximum(x[..., 0] * w[0] + x[..., 1] * w[1], 0.0), params.r0)
         d = np.minimum(d, np.hypot(x[..., 0] - s * w[0], x[..., 1] - s * w[1]))
     return d
@@ -108,8 +115,7 @@ def max_radius_in_sector(centre: np.ndarray, radius: np.ndarray | float, phi: fl
     cn = hypot2(c)
     ang = np.abs(np.arctan2(c[..., 1], c[..., 0]))
     best = np.where(ang <= phi, cn + rho, -np.inf)
-    for sgn in (1.0, -1.0):
-        w = unit(sgn * phi)
+    for w in _wall_units(phi):
         cw = c[..., 0] * w[0] + c[..., 1] * w[1]
         disc = cw * cw - cn * cn + rho * rho
         s_hi = cw + np.sqrt(np.maximum(disc, 0.0))

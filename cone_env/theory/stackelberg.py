@@ -118,6 +118,8 @@ def _candidates(params: GameParams, n: int, tau_step: float | None) -> _TangentC
 def _canonical(xd0: np.ndarray, theta_a0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mirror so that theta_a0 >= 0 (and x_d0 upper when theta_a0 == 0): exact mirror symmetry."""
     flip = (theta_a0 < 0.0) | ((theta_a0 == 0.0) & (xd0[:, 1] < 0.0))
+    if not np.count_nonzero(flip):  # (the planner's hot path: skip the no-op copies)
+        return xd0, theta_a0, flip
     xd = np.where(flip[:, None], xd0 * np.array([1.0, -1.0]), xd0)
     return xd, np.where(flip, -theta_a0, theta_a0), flip
 
@@ -127,7 +129,7 @@ def _check_inputs(params: GameParams, xd0: np.ndarray, theta_a0: np.ndarray):
     theta_a0 = as_array("theta_a0", theta_a0)
     if xd0.ndim != 2 or theta_a0.ndim != 1 or xd0.shape[0] != theta_a0.shape[0]:
         raise ValueError(f"xd0 must be (B, 2) and theta_a0 (B,), got {xd0.shape}, {theta_a0.shape}")
-    if (np.abs(theta_a0) > params.phi + 1e-9).any():
+    if np.count_nonzero(np.abs(theta_a0) > params.phi + 1e-9):
         raise ValueError("theta_a0 must lie in [-phi, phi]")
     return xd0, theta_a0
 
@@ -291,22 +293,29 @@ def stackelberg_simplified(
             val = np.where(np.isfinite(val_exact), val_exact, val)
         else:
             _, cp = capture_table_lookup(table, wrap(ta + sg * cand.psi_rel[k]), params.phi)
-    th = np.where(chosen, th, 0.0)
-    tau_c = np.where(chosen, tau_c, 0.0)
-    x_eng = np.where(chosen[:, None], x_eng, xd)
-    xc = np.where(chosen[:, None], xc, xd)
-    val = np.where(chosen, val, 0.0)
-    mirror = np.array([1.0, -1.0])
-    fl = flip[:, None]
-    if cp is not None:
-        cp = np.where(chosen[:, None], cp, 0.0)
-        cp = np.where(fl, cp * mirror, cp)
+    # (the two fix-ups below are skipped when they change nothing: the planner's hot path)
+    if np.count_nonzero(chosen) < B:
+        th = np.where(chosen, th, 0.0)
+        tau_c = np.where(chosen, tau_c, 0.0)
+        x_eng = np.where(chosen[:, None], x_eng, xd)
+        xc = np.where(chosen[:, None], xc, xd)
+        val = np.where(chosen, val, 0.0)
+        if cp is not None:
+            cp = np.where(chosen[:, None], cp, 0.0)
+    if np.count_nonzero(flip):
+        mirror = np.array([1.0, -1.0])
+        fl = flip[:, None]
+        th = np.where(flip, -th, th)
+        x_eng = np.where(fl, x_eng * mirror, x_eng)
+        xc = np.where(fl, xc * mirror, xc)
+        if cp is not None:
+            cp = np.where(fl, cp * mirror, cp)
     return StackelbergResult(
         capturable=capturable,
         tau=tau_c,
-        theta=np.where(flip, -th, th),
-        x_eng=np.where(fl, x_eng * mirror, x_eng),
-        ac_centre=np.where(fl, xc * mirror, xc),
+        theta=th,
+        x_eng=x_eng,
+        ac_centre=xc,
         value=val,
         capture_point=cp,
         forced=forced,
