@@ -4,7 +4,8 @@
 
 Sections (``--skip`` takes their names): ``envs`` (AEC and parallel env under
 pre-sampled random actions, MPE simple_tag as an outside reference when
-``mpe2`` is installed), ``core`` (the batched core at batch 1, 64, 1024, 16384),
+``mpe2`` is installed), ``core`` (the batched core at batch 1, 64, 1024, 16384, and
+the same step as a numba loop, scripts/bench_numba.py, when numba is installed),
 ``evaluator`` (analytic vs analytic, 100 trials x 200 arrivals, and the same
 policies through the AEC env), ``planning`` (the analytic defender's planning
 time per arrival), ``theory`` (scripts/bench_theory.py), ``sb3`` (PPO on the
@@ -32,6 +33,8 @@ from cone_env.core import BatchGame, trial_seeds
 from cone_env.params import GameParams
 
 Row = dict[str, Any]
+# the sibling benchmark modules (bench_theory, bench_numba)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def _row(name: str, value: float, unit: str, goal: str = "", **extra: Any) -> Row:
@@ -124,6 +127,7 @@ def bench_core(quick: bool) -> list[Row]:
     rows = []
     p = GameParams()
     budget = 3e5 if quick else 3e6  # env-steps per batch size
+    rates: dict[int, float] = {}
     for b in (1, 64, 1024, 16384):
         game = BatchGame(p, b)
         game.reset(trial_seeds(0, b))
@@ -140,6 +144,7 @@ def bench_core(quick: bool) -> list[Row]:
 
         wall, cpu, steps = _timed(run)
         goal = ">= 5e6 (batch >= 1024)" if b >= 1024 else ""
+        rates[b] = steps / wall
         rows.append(
             _row(
                 f"batched core, batch {b}, env-steps/s",
@@ -147,6 +152,38 @@ def bench_core(quick: bool) -> list[Row]:
                 "steps/s",
                 goal,
                 cpu_rate=steps / cpu,
+            )
+        )
+    return rows + _numba_limit(p, rates, budget)
+
+
+def _numba_limit(p: GameParams, core_rates: dict[int, float], budget: float) -> list[Row]:
+    """The same step as a hand-written numba loop (scripts/bench_numba.py), checked
+    bit for bit against the core first, and the core's rate as a share of it."""
+    try:
+        import bench_numba
+    except ImportError:  # numba is in the bench extra; without it, say so
+        print("  (numba not installed: no compiled reference)", file=sys.stderr)
+        return []
+    diff, _ = bench_numba.check(p)
+    rows = []
+    for b in (1024, 16384):
+        r = bench_numba.rate(p, b, budget)
+        rows.append(
+            _row(
+                f"numba loop of the same step (reference), batch {b}, env-steps/s",
+                r,
+                "steps/s",
+                "reference",
+                max_position_difference_from_core=diff,
+            )
+        )
+        rows.append(
+            _row(
+                f"numba loop / batched core, batch {b}",
+                r / core_rates[b],
+                "x",
+                "<= 3 (batch >= 1024)",
             )
         )
     return rows
@@ -326,7 +363,6 @@ def bench_planning(quick: bool) -> list[Row]:
 
 # ----------------------------------------------------------------------- theory
 def bench_theory_section(quick: bool) -> list[Row]:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_theory
 
     return [_row(n, v, u, g) for n, v, u, g in bench_theory.measure()]
