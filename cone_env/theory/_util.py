@@ -92,7 +92,8 @@ def uniform_interp(x: np.ndarray, x0: float, step: float, values: np.ndarray) ->
     n = values.shape[0]
     if n == 1 or step <= 0.0:
         return np.full(np.shape(x), values[0])
-    u = np.minimum(np.maximum((x - x0) / step, 0.0), n - 1.0)  # np.clip, without its overhead
+    # (x - 0.0 == x exactly; np.minimum/np.maximum: np.clip without its overhead)
+    u = np.minimum(np.maximum((x if x0 == 0.0 else x - x0) / step, 0.0), n - 1.0)
     k = np.minimum(u.astype(np.intp), n - 2)
     f = u - k
     v0 = values[k]

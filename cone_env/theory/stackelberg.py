@@ -35,6 +35,10 @@ TIE_TOL = 1e-9
 table's interpolation error on the plateau where min P over the AC is exactly constant."""
 
 
+_SIGNS = np.array([1.0, -1.0])
+_SIGNS.flags.writeable = False
+
+
 @dataclass(frozen=True)
 class StackelbergResult:
     """The chosen engagement per arrival. Where ``capturable`` is False the engagement fields
@@ -222,7 +226,7 @@ def stackelberg_simplified(
     step = table.psi[1] - table.psi[0]
     # (B, n, 2) arrays, the sign of theta last (index 0: the defender's side); values
     # that do not depend on the sign stay (B, n, 1) and broadcast
-    sg = np.stack((side, -side), axis=-1)[:, None, :]
+    sg = side[:, None, None] * _SIGNS  # [side, -side] (np.stack is slow on tiny arrays)
     ta3 = ta[:, None, None]
     xr3, yr3 = xr[:, :, None], yr[:, :, None]
     tau, phi_eng = cand.tau[:, None], cand.phi_eng[:, None]
