@@ -107,8 +107,18 @@ class AnalyticAttacker(Policy):
     def _decide(self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray) -> None:
         p = self.params
         c, r = apollonius_circle(xa, xd, p.nu)
-        breach = distance_to_target(p, c) < r - self.tol
-        evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
+        # The exact tests only where cheap bounds leave the answer open (the target
+        # lies in the disc of radius r0, the AC within |c| + r of the apex); the margin
+        # is far above rounding, so the answers are the exact tests' own.
+        cn = np.sqrt(dot2(c, c))
+        no = np.zeros(len(rows), dtype=bool)
+        breach = no
+        margin = 1e-9 * p.r_out
+        if np.count_nonzero(cn - p.r0 <= r - self.tol + margin):
+            breach = distance_to_target(p, c) < r - self.tol
+        evade = no
+        if np.count_nonzero(cn + r >= p.r_out + self.tol - margin):
+            evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
         capture = ~breach & ~evade
         n_capture = np.count_nonzero(capture)
         if n_capture == len(rows):  # the common case: the defender offers a capture

@@ -686,3 +686,38 @@ def test_commands_are_finite_and_bounded_on_degenerate_observations(phi: float) 
             assert u.shape == (len(obs), 2)
             assert np.isfinite(u).all()
             assert np.sqrt((u**2).sum(1)).max() <= 1 + NORM_TOL
+
+
+@pytest.mark.parametrize("phi", [math.pi / 3, 0.3, 2.5])
+def test_attacker_decision_bounds_agree_with_the_exact_tests(phi: float) -> None:
+    # The attacker skips the exact breach / evasion tests where cheap bounds settle
+    # them; its choices must be those of the exact tests, near their boundaries too.
+    from agents.attacker import BREACH, CAPTURE, EVADE
+    from cone_env.geometry import apollonius_circle
+    from cone_env.theory import distance_to_target, max_radius_in_sector
+
+    p = GameParams(phi=phi, num_attackers=5)
+    att = AnalyticAttacker(p)
+    rng = np.random.default_rng(11)
+    n = 4000
+    r = rng.uniform(p.r0 * 0.9, p.r_out, n)
+    ang = rng.uniform(-phi, phi, n)
+    xa = np.stack([r * np.cos(ang), r * np.sin(ang)], 1)
+    # defenders on or inside the sensing circle, many at the distances that make the AC
+    # touch the target or the outer arc (the tests' boundaries)
+    d = p.rho_a * rng.uniform(0.05, 1.0, n)
+    b = rng.uniform(-np.pi, np.pi, n)
+    xd = xa + np.stack([d * np.cos(b), d * np.sin(b)], 1)
+    att.reset(n)
+    att._decide(np.arange(n), xa, xd, np.zeros(n, dtype=np.int64))
+    c, rr = apollonius_circle(xa, xd, p.nu)
+    breach = distance_to_target(p, c) < rr - att.tol
+    evade = ~breach & (max_radius_in_sector(c, rr, phi) > p.r_out + att.tol)
+    expect = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE))
+    np.testing.assert_array_equal(att.mode, expect)
+    assert min((expect == m).sum() for m in (BREACH, EVADE, CAPTURE)) > 50
+    # one row at a time takes the bounds' shortcut most often
+    for i in range(0, n, 20):
+        att.reset(1)
+        att._decide(np.arange(1), xa[i : i + 1], xd[i : i + 1], np.zeros(1, dtype=np.int64))
+        assert att.mode[0] == expect[i]
