@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e ".[all]"
 	touch $(STAMP)
 
-# the paper's experiments at 30 trials x 100 arrivals per run (about 3 minutes); the full size
+# the paper's experiments at 30 trials x 100 arrivals per run (under 2 minutes); the full size
 # (100 trials per run, about 6 minutes here) is `$(BIN)/cone-eval paper --out results/paper-full`
 demo: setup
 	$(BIN)/cone-eval paper --out results/paper --trials 30 --attackers 100

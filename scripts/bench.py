@@ -123,26 +123,31 @@ def bench_envs(quick: bool) -> list[Row]:
 
 
 # ------------------------------------------------------------------------ core
+def core_rate(p: GameParams, b: int, budget: float) -> tuple[float, float, int]:
+    """(wall s, CPU s, env-steps) of the batched core at batch ``b`` under pre-sampled
+    random actions, finished games reset (also used by scripts/bench_versus.py)."""
+    game = BatchGame(p, b)
+    game.reset(trial_seeds(0, b))
+    acts = np.random.default_rng(1).uniform(-1, 1, (64, 2, b, 2))
+    n = max(int(budget // b), 50)
+
+    def run() -> int:
+        for i in range(n):
+            if game.done.any():
+                game.reset([None] * int(game.done.sum()), game.done)
+            game.step(acts[i % 64, 0], acts[i % 64, 1])
+        return n * b
+
+    return _timed(run)
+
+
 def bench_core(quick: bool) -> list[Row]:
     rows = []
     p = GameParams()
     budget = 3e5 if quick else 3e6  # env-steps per batch size
     rates: dict[int, float] = {}
     for b in (1, 64, 1024, 16384):
-        game = BatchGame(p, b)
-        game.reset(trial_seeds(0, b))
-        rng = np.random.default_rng(1)
-        acts = rng.uniform(-1, 1, (64, 2, b, 2))
-        n = max(int(budget // b), 50)
-
-        def run(game: BatchGame = game, acts: np.ndarray = acts, n: int = n) -> int:
-            for i in range(n):
-                if game.done.any():
-                    game.reset([None] * int(game.done.sum()), game.done)
-                game.step(acts[i % 64, 0], acts[i % 64, 1])
-            return n * game.batch_size
-
-        wall, cpu, steps = _timed(run)
+        wall, cpu, steps = core_rate(p, b, budget)
         goal = ">= 5e6 (batch >= 1024)" if b >= 1024 else ""
         rates[b] = steps / wall
         rows.append(
