@@ -143,7 +143,11 @@ def _scale_to_unit(u: np.ndarray) -> np.ndarray:
 
 @dataclass
 class StepResult:
-    """What one batched step produced, per game (arrays of length B)."""
+    """What one batched step produced, per game (arrays of length B).
+
+    A step in which no engagement ended returns one shared result whose arrays are
+    read-only (all zeros); copy them before writing.
+    """
 
     event: np.ndarray
     """``Event`` code of the engagement that ended in this step (0 if none)."""

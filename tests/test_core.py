@@ -562,6 +562,24 @@ def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
     assert calls <= 3
 
 
+def test_a_step_without_events_returns_the_shared_read_only_result() -> None:
+    p = GameParams(num_attackers=3)
+    for b in (1, 8):
+        g = BatchGame(p, b)
+        g.reset(trial_seeds(0, b))
+        # one game within a step of the target but not reaching it: not quiet, no event
+        g.pos[1, 0] = (p.r0 + 0.05, 0.0)
+        u_d, u_a = np.zeros((b, 2)), np.tile([[-1.0, 0.0]], (b, 1))
+        q = g.pos + g._commands(u_d, u_a) * g._speed
+        assert not g._quiet(g.pos, q)[0][0]
+        res = g.step(u_d, u_a)
+        assert not res.event.any()
+        for a in (res.event, res.event_point, res.reward, res.terminated):
+            assert not a.flags.writeable and not a.any()
+        with pytest.raises(ValueError):
+            res.reward[0] = 1.0
+
+
 # --------------------------------------------------------------- invariants
 @pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
 def test_invariants_over_random_episodes(phi: float) -> None:
