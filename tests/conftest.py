@@ -19,3 +19,23 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 settings.register_profile("repeatable", derandomize=True, database=None)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
+
+
+# The JSON keys of one evaluation run (issue 5), shared by the evaluator and CLI tests.
+RUN_KEYS = {
+    "capture_pct_mean",
+    "capture_pct_ci95",
+    "captures",
+    "breaches",
+    "evasions",
+    "timeouts",
+    "per_trial_capture_pct",
+    "curve_mean",
+    "params",
+    "seed",
+    "trials",
+    "attackers",
+    "env_steps",
+    "wall_s",
+    "version",
+}

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import RUN_KEYS
 
 import cone_env
 from cone_env.cli import ROLE_POLICIES, main
@@ -26,23 +27,6 @@ from cone_env.theory import p_star as theory_p_star
 from cone_env.theory import q_star as theory_q_star
 
 ROOT = Path(__file__).resolve().parents[1]
-RUN_KEYS = {
-    "capture_pct_mean",
-    "capture_pct_ci95",
-    "captures",
-    "breaches",
-    "evasions",
-    "timeouts",
-    "per_trial_capture_pct",
-    "curve_mean",
-    "params",
-    "seed",
-    "trials",
-    "attackers",
-    "env_steps",
-    "wall_s",
-    "version",
-}
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

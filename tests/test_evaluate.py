@@ -11,6 +11,7 @@ import statistics
 
 import numpy as np
 import pytest
+from conftest import RUN_KEYS
 
 import cone_env
 from cone_env.core import BatchGame, Event, trial_seeds
@@ -124,24 +125,7 @@ def test_summaries_agree_with_the_outcomes(mixed: EvalResult) -> None:
 
 def test_to_dict_has_the_documented_keys_and_consistent_values(mixed: EvalResult) -> None:
     d = mixed.to_dict()
-    required = {
-        "capture_pct_mean",
-        "capture_pct_ci95",
-        "captures",
-        "breaches",
-        "evasions",
-        "timeouts",
-        "per_trial_capture_pct",
-        "curve_mean",
-        "params",
-        "seed",
-        "trials",
-        "attackers",
-        "env_steps",
-        "wall_s",
-        "version",
-    }
-    assert required <= set(d)
+    assert set(d) >= RUN_KEYS
     json.loads(json.dumps(d))  # plain JSON types
     per = d["per_trial_capture_pct"]
     assert d["capture_pct_mean"] == pytest.approx(statistics.fmean(per))
