@@ -58,6 +58,7 @@ class SB3Policy(Policy):
     """
 
     name: ClassVar[str] = "sb3"
+    fork_safe: ClassVar[bool] = False  # torch's thread pools and forked processes
 
     def __init__(self, model: Any, params: GameParams, role: str, path: str = "") -> None:
         super().__init__(params, role)

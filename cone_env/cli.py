@@ -77,6 +77,23 @@ def _int_at_least(low: int, what: str) -> Callable[[str], int]:
 
 
 _positive_int = _int_at_least(1, "an integer >= 1")
+
+
+def _workers(text: str) -> int | str:
+    return "auto" if text == "auto" else _positive_int(text)
+
+
+def _add_workers(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--workers",
+        type=_workers,
+        default="auto",
+        metavar="W",
+        help="processes sharing the trials, or 'auto': one per CPU core (1 with an SB3 "
+        "model); the numbers do not depend on it, only the wall time [auto]",
+    )
+
+
 _seed = _int_at_least(0, "a non-negative integer")
 
 
@@ -217,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
             "JSON keys: defender, attacker, capture_pct_mean, capture_pct_ci95 [lo, hi],\n"
             "captures, breaches, evasions, timeouts, per_trial_capture_pct (T values),\n"
             "curve_mean (capture % after each arrival, N values), params, seed, trials,\n"
-            "attackers, env_steps (steps simulated, all trials), wall_s, env_steps_per_s, version."
+            "attackers, env_steps (steps simulated, all trials), wall_s, workers (processes),\n"
+            "env_steps_per_s, version."
         ),
     )
     p.add_argument("--defender", default="analytic", metavar="SPEC", help=_policy_help("defender"))
@@ -229,6 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATH",
         help="write capture %% against arrivals (every trial faint, the mean bold); .png/.pdf/.svg",
     )
+    _add_workers(p)
     _add_game_flags(p)
     _quiet(p)
 
@@ -308,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="half-angles Phi of the sweep, degrees [15 30 45 60 75 90]",
     )
     p.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
+    _add_workers(p)
     p.add_argument("--skip-convergence", action="store_true", help="skip experiment 5 (dt halved)")
     _quiet(p)
 
@@ -436,6 +456,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         trials=args.trials,
         seed=args.seed,
         progress=_progress(args),
+        workers=args.workers,
     )
     res.defender, res.attacker = args.defender, args.attacker
     d = res.to_dict()
@@ -574,6 +595,7 @@ def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
         convergence=not args.skip_convergence,
         progress=progress,
         command=command,
+        workers=args.workers,
     )
     s = run.summary
     figs: list[str] = []

@@ -8,10 +8,14 @@ with ``seed`` plays exactly the episode of a single game reset with
 
 from __future__ import annotations
 
+import functools
 import math
+import multiprocessing as mp
+import os
 import sys
 import time
-from collections.abc import Sequence
+import traceback
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,7 +26,14 @@ from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.params import GameParams
 from cone_env.policy import Policy, make_policy, policy_seeds
 
-__all__ = ["EvalResult", "diagnostics", "evaluate", "mean_ci95", "t_quantile_975"]
+__all__ = [
+    "EvalResult",
+    "diagnostics",
+    "evaluate",
+    "mean_ci95",
+    "resolve_workers",
+    "t_quantile_975",
+]
 
 # two-sided 95% Student-t quantiles for small samples; larger ones use a
 # Cornish-Fisher expansion around the normal quantile (error < 1e-4 for df >= 10)
@@ -72,6 +83,8 @@ class EvalResult:
     wall_s: float
     policy_logs: dict[str, Any] = field(default_factory=dict)
     """Per-role logs of policies that keep one (e.g. the analytic defender's plans)."""
+    workers: int = 1
+    """Processes that played the trials (``wall_s`` depends on it, nothing else does)."""
 
     @property
     def trials(self) -> int:
@@ -124,6 +137,7 @@ class EvalResult:
             "attackers": self.attackers,
             "env_steps": self.env_steps,
             "wall_s": self.wall_s,
+            "workers": self.workers,
             "env_steps_per_s": self.env_steps / self.wall_s if self.wall_s > 0 else None,
             "version": __version__,
         }
@@ -137,6 +151,130 @@ def _progress(total: int, enabled: bool | None, desc: str) -> Any:
     return tqdm(total=total, desc=desc, unit="engagement", disable=not enabled, leave=False)
 
 
+def resolve_workers(workers: int | str, trials: int, policies: Sequence[Policy] = ()) -> int:
+    """The number of processes :func:`evaluate` uses: ``workers`` (at most one per
+    trial), or for ``"auto"`` one per CPU core this process may use, but one when a
+    policy is not ``fork_safe`` (an SB3 model: torch and forked processes are best
+    kept apart) or the platform cannot fork."""
+    can_fork = "fork" in mp.get_all_start_methods()
+    if workers == "auto":
+        if not can_fork or not all(p.fork_safe for p in policies):
+            return 1
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        return max(1, min(cores or 1, trials))
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1 or 'auto', got {workers!r}")
+    if workers > 1 and not can_fork:
+        raise ValueError(f"workers={workers} needs the 'fork' start method, not on this platform")
+    return min(int(workers), trials)
+
+
+@dataclass
+class _Played:
+    outcomes: np.ndarray
+    points: np.ndarray
+    env_steps: int
+    logs: dict[str, dict[str, np.ndarray]]
+
+
+def _play(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], bar: Any) -> _Played:
+    """Reset the policies for ``seeds`` and play those trials to the end, all together."""
+    t_n = len(seeds)
+    pol_d.reset(t_n, policy_seeds(seeds, "defender"))
+    pol_a.reset(t_n, policy_seeds(seeds, "attacker"))
+    game = BatchGame(params, t_n)
+    game.reset(seeds)
+    n = params.num_attackers
+    outcomes = np.zeros((t_n, n), dtype=np.int8)
+    points = np.zeros((t_n, n, 2))
+    rows = np.arange(t_n)
+    while np.count_nonzero(game.done) < game.done.size:
+        obs_d, obs_a = game.observe()
+        res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
+        ended = res.event > 0
+        if np.count_nonzero(ended):
+            r = rows[ended]
+            k = game.engagement[r] - 1
+            outcomes[r, k] = res.event[r]
+            points[r, k] = res.event_point[r]
+            bar.update(len(r))
+    logs = {
+        role: pol.engagement_log()
+        for role, pol in (("defender", pol_d), ("attacker", pol_a))
+        if hasattr(pol, "engagement_log")
+    }
+    return _Played(outcomes, points, int(game.steps.sum()), logs)
+
+
+def _play_forked(
+    pol_d: Policy,
+    pol_a: Policy,
+    params: GameParams,
+    chunks: list[list[int]],
+    open_bar: Callable[[], Any],
+) -> _Played:
+    """:func:`_play` each chunk of seeds in its own forked process (the first in this
+    one) and join the results in chunk order: each trial's episode depends on its own
+    seeds only, so the result is the one-process result, bit for bit. The progress
+    bar (``open_bar()``) is opened after the forks: its monitor thread must not be
+    forked."""
+    ctx = mp.get_context("fork")
+    procs = []
+    for chunk in chunks[1:]:
+        recv, send = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_child, args=(pol_d, pol_a, params, chunk, send), daemon=True)
+        proc.start()
+        send.close()
+        procs.append((proc, recv))
+    errors: list[str] = []
+    finished = False
+    try:
+        with open_bar() as bar:
+            parts = [_play(pol_d, pol_a, params, chunks[0], bar)]
+            for proc, recv in procs:
+                try:
+                    status, payload = recv.recv()
+                except EOFError:
+                    status, payload = "error", f"worker exited with code {proc.exitcode}"
+                if status == "error":
+                    errors.append(payload)
+                else:
+                    parts.append(payload)
+                    bar.update(payload.outcomes.size)
+        finished = True
+    finally:
+        for proc, recv in procs:
+            if not finished:  # this process failed: do not leave the others playing
+                proc.terminate()
+            proc.join()
+            recv.close()
+    if errors:
+        raise RuntimeError("an evaluation worker failed:\n" + errors[0])
+    return _Played(
+        np.concatenate([q.outcomes for q in parts]),
+        np.concatenate([q.points for q in parts]),
+        sum(q.env_steps for q in parts),
+        {
+            role: {k: np.concatenate([q.logs[role][k] for q in parts]) for k in log}
+            for role, log in parts[0].logs.items()
+        },
+    )
+
+
+def _child(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], conn: Any) -> None:
+    try:
+        conn.send(("ok", _play(pol_d, pol_a, params, seeds, _NoBar())))
+    except BaseException:  # the parent raises it
+        conn.send(("error", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+
 def evaluate(
     defender: str | Policy,
     attacker: str | Policy,
@@ -147,12 +285,17 @@ def evaluate(
     seed: int | None = 0,
     seeds: Sequence[int] | None = None,
     progress: bool | None = False,
+    workers: int | str = 1,
 ) -> EvalResult:
     """Play ``trials`` episodes of ``attackers`` engagements, all stepped together.
 
     ``defender``/``attacker``: policy names, SB3 model paths or :class:`Policy`
     objects. ``seeds`` (one per trial) overrides ``seed``. ``progress``: a tqdm
-    bar (None: only on a terminal).
+    bar (None: only on a terminal). ``workers``: processes that share the trials
+    (``"auto"``: see :func:`resolve_workers`); the result is the same bit for bit
+    whatever their number. With more than one, the trials are split into
+    contiguous shares, each played in a forked process (this one plays the first),
+    so a Policy object passed in is left with the state of the first share only.
     """
     params = params if params is not None else GameParams()
     if attackers is not None:
@@ -171,44 +314,29 @@ def evaluate(
     t_n = len(seeds)
     pol_d = make_policy(defender, "defender", params)
     pol_a = make_policy(attacker, "attacker", params)
-    pol_d.reset(t_n, policy_seeds(seeds, "defender"))
-    pol_a.reset(t_n, policy_seeds(seeds, "attacker"))
-
-    game = BatchGame(params, t_n)
-    game.reset(seeds)
+    n_workers = resolve_workers(workers, t_n, (pol_d, pol_a))
     n = params.num_attackers
-    outcomes = np.zeros((t_n, n), dtype=np.int8)
-    points = np.zeros((t_n, n, 2))
-    rows = np.arange(t_n)
+    open_bar = functools.partial(_progress, t_n * n, progress, f"{pol_d.name} vs {pol_a.name}")
     t0 = time.perf_counter()
-    with _progress(t_n * n, progress, f"{pol_d.name} vs {pol_a.name}") as bar:
-        while np.count_nonzero(game.done) < game.done.size:
-            obs_d, obs_a = game.observe()
-            res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
-            ended = res.event > 0
-            if np.count_nonzero(ended):
-                r = rows[ended]
-                k = game.engagement[r] - 1
-                outcomes[r, k] = res.event[r]
-                points[r, k] = res.event_point[r]
-                bar.update(len(r))
+    if n_workers == 1:
+        with open_bar() as bar:
+            played = _play(pol_d, pol_a, params, list(seeds), bar)
+    else:
+        chunks = [c.tolist() for c in np.array_split(np.asarray(seeds), n_workers)]
+        played = _play_forked(pol_d, pol_a, params, chunks, open_bar)
     wall = time.perf_counter() - t0
-    logs = {
-        role: pol.engagement_log()
-        for role, pol in (("defender", pol_d), ("attacker", pol_a))
-        if hasattr(pol, "engagement_log")
-    }
     return EvalResult(
         defender=defender if isinstance(defender, str) else pol_d.name,
         attacker=attacker if isinstance(attacker, str) else pol_a.name,
         params=params,
         seed=seed,
         seeds=list(seeds),
-        outcomes=outcomes,
-        event_points=points,
-        env_steps=int(game.steps.sum()),
+        outcomes=played.outcomes,
+        event_points=played.points,
+        env_steps=played.env_steps,
         wall_s=wall,
-        policy_logs=logs,
+        policy_logs=played.logs,
+        workers=n_workers,
     )
 
 

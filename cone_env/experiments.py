@@ -513,12 +513,14 @@ def run_paper(
     progress: bool = False,
     command: str | None = None,
     on_run: Callable[[str, float], None] | None = None,
+    workers: int | str = 1,
 ) -> PaperRun:
     """Run every experiment of section Simulation Results (see the module docstring).
 
     Identical jobs run once (e.g. Phi = 60° of the base set is experiment 2). ``progress``:
     one overall tqdm bar over the runs plus a bar per run. ``on_run(name, wall_s)`` is
-    called after each run.
+    called after each run. ``workers``: processes per full-dynamics run (see
+    :func:`~cone_env.evaluate.evaluate`).
     """
     from tqdm import tqdm
 
@@ -546,7 +548,9 @@ def run_paper(
             )
             t0 = time.perf_counter()
             if kind == "full":
-                cache[job] = evaluate(d, a, p, trials=trials, seed=seed, progress=progress)
+                cache[job] = evaluate(
+                    d, a, p, trials=trials, seed=seed, progress=progress, workers=workers
+                )
             else:
                 cache[job] = abstract_run(p, trials, attackers, seed, progress=progress)
             walls[job] = time.perf_counter() - t0

@@ -96,6 +96,8 @@ class Policy(abc.ABC):
 
     roles: ClassVar[tuple[str, ...]] = ROLES
     name: ClassVar[str] = "policy"
+    fork_safe: ClassVar[bool] = True
+    """May be copied into forked worker processes (``evaluate(workers="auto")``)."""
 
     def __init__(self, params: GameParams, role: str) -> None:
         if role not in ROLES:

@@ -37,5 +37,6 @@ RUN_KEYS = {
     "attackers",
     "env_steps",
     "wall_s",
+    "workers",
     "version",
 }

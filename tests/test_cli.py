@@ -125,16 +125,20 @@ def test_run_json_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
 
 def test_run_same_seed_same_numbers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The same seed gives the same JSON, whatever the number of worker processes."""
     docs = []
-    for k in range(2):
+    for k, workers in enumerate(("1", "1", "2", "auto")):
         path = tmp_path / f"{k}.json"
-        args = ("run", "--defender", "analytic", "--attacker", "random", "--trials", "2")
-        rc, _, _ = cli(capsys, *args, "--attackers", "3", "--seed", "7", "--json", str(path))
+        args = ("run", "--defender", "analytic", "--attacker", "random", "--trials", "3")
+        args += ("--attackers", "3", "--seed", "7", "--workers", workers)
+        rc, _, _ = cli(capsys, *args, "--json", str(path))
         assert rc == 0
         d = json.loads(path.read_text())
+        auto = min(len(os.sched_getaffinity(0)), 3)
+        assert d.pop("workers") == {"1": 1, "2": 2, "auto": auto}[workers]
         del d["wall_s"], d["env_steps_per_s"]
         docs.append(d)
-    assert docs[0] == docs[1]
+    assert docs[0] == docs[1] == docs[2] == docs[3]
 
 
 def test_run_game_flags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -174,6 +178,8 @@ def _corrupt(tmp: Path) -> str:
         (["run", "--defender", "pure-evader"], "plays attacker"),
         (["run", "--nu", "1.5"], "nu"),
         (["run", "--trials", "0"], "--trials"),
+        (["run", "--workers", "0"], "--workers"),
+        (["paper", "--out", "x", "--workers", "many"], "--workers"),
         (["run", "--attackers", "-3"], "--attackers"),
         (["run", "--trials", "two"], "--trials"),
         (["run", "--phi-deg", "200"], "--phi-deg"),
@@ -273,7 +279,7 @@ def test_abstract_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     rc, _, err = cli(capsys, *args, "--json", str(path), "--plot", str(png))
     assert rc == 0, err
     d = json.loads(path.read_text())
-    assert (RUN_KEYS - {"env_steps"}) <= set(d)
+    assert (RUN_KEYS - {"env_steps", "workers"}) <= set(d)  # no dynamics
     ref = abstract_monte_carlo(GameParams(phi=math.radians(75)), 3, 6, 2)
     assert d["per_trial_capture_pct"] == ref.percent.tolist()
     assert d["captures"] == int(ref.captures.sum())

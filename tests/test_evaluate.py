@@ -7,6 +7,8 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import multiprocessing as mp
+import os
 import statistics
 
 import numpy as np
@@ -15,9 +17,9 @@ from conftest import RUN_KEYS
 
 import cone_env
 from cone_env.core import BatchGame, Event, trial_seeds
-from cone_env.evaluate import EvalResult, evaluate, mean_ci95, t_quantile_975
+from cone_env.evaluate import EvalResult, evaluate, mean_ci95, resolve_workers, t_quantile_975
 from cone_env.params import GameParams
-from cone_env.policy import make_policy, policy_seeds
+from cone_env.policy import Policy, make_policy, policy_seeds
 
 PAPER = GameParams()
 FAST = PAPER.replace(dt=0.1, capture_radius=0.1)
@@ -96,6 +98,78 @@ def test_outcomes_and_steps_match_an_independent_rollout() -> None:
     np.testing.assert_array_equal(res.event_points, np.array(points))
     assert res.env_steps == steps
     assert res.seed is None and res.seeds == seeds
+
+
+@pytest.mark.parametrize("pair", [PAIRS[0], PAIRS[4]], ids=["analytic", "random-vs-analytic"])
+def test_worker_processes_give_the_one_process_result(pair: tuple[str, str]) -> None:
+    """7 trials over 3 forked processes (shares of 3, 2, 2): outcomes, event points,
+    steps and every engagement log are the one-process ones, bit for bit."""
+    one = evaluate(*pair, FAST, trials=7, attackers=4, seed=9)
+    three = evaluate(*pair, FAST, trials=7, attackers=4, seed=9, workers=3)
+    _same(one, three)
+    assert (one.workers, three.workers) == (1, 3)
+    assert one.policy_logs.keys() == three.policy_logs.keys()
+    for role, log in one.policy_logs.items():
+        assert log.keys() == three.policy_logs[role].keys()
+        for k, v in log.items():
+            np.testing.assert_array_equal(v, three.policy_logs[role][k], err_msg=f"{role} {k}")
+    assert three.to_dict()["workers"] == 3
+    assert not mp.active_children()  # every worker was joined
+
+
+def test_workers_resolution() -> None:
+    p = [make_policy("analytic", r, FAST) for r in ("defender", "attacker")]
+    assert resolve_workers(4, 2, p) == 2  # at most one per trial
+    assert resolve_workers(1, 50, p) == 1
+    cores = len(os.sched_getaffinity(0))
+    assert resolve_workers("auto", 1000, p) == cores
+    assert resolve_workers("auto", 1, p) == 1
+
+    class Unforkable(type(p[0])):  # type: ignore[misc]
+        fork_safe = False
+
+    assert resolve_workers("auto", 1000, [Unforkable(FAST), p[1]]) == 1
+    assert evaluate("random", "random", FAST, trials=1, attackers=1, workers=8).workers == 1
+
+
+@pytest.mark.parametrize("workers", [0, -2, 1.5, True, "two", None])
+def test_bad_workers(workers) -> None:
+    with pytest.raises(ValueError, match="workers"):
+        evaluate("analytic", "analytic", FAST, trials=2, attackers=1, workers=workers)
+
+
+class _FailsOnSeed(Policy):
+    """Radial attacker that raises in the process whose share holds seed ``bad``."""
+
+    roles = ("attacker",)
+    name = "fails-on-seed"
+
+    def __init__(self, params: GameParams, bad: int) -> None:
+        super().__init__(params, "attacker")
+        self.bad = bad
+        self.armed = False
+
+    def reset(self, batch_size: int, seeds=None) -> None:
+        super().reset(batch_size, seeds)
+        self.armed = seeds is not None and self.bad in seeds
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        if self.armed:
+            raise ArithmeticError("deliberate failure in a worker")
+        return -obs[:, 0:2].astype(np.float64)
+
+
+def test_a_failing_worker_raises_in_the_caller_and_stops_the_others() -> None:
+    seeds = trial_seeds(0, 4)
+    bad = policy_seeds(seeds, "attacker")[3]  # in the last share
+    with pytest.raises(RuntimeError, match="deliberate failure in a worker"):
+        evaluate("analytic", _FailsOnSeed(FAST, bad), FAST, seeds=seeds, attackers=2, workers=2)
+    assert not mp.active_children()
+    # and where the caller's own share fails, the workers are stopped too
+    bad = policy_seeds(seeds, "attacker")[0]
+    with pytest.raises(ArithmeticError):
+        evaluate("analytic", _FailsOnSeed(FAST, bad), FAST, seeds=seeds, attackers=2, workers=2)
+    assert not mp.active_children()
 
 
 # ----------------------------------------------------------------------- summaries
