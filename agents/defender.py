@@ -217,16 +217,16 @@ class AnalyticDefender(Policy):
         self.theta_a0[rows] = ta0
         self.theta_rel[rows] = theta
         self.k_eng[rows] = k_eng
-        via = np.zeros(len(rows), dtype=bool)
         if p.phi > np.pi / 2:  # a straight path that would leave the cone goes via the centre
             # (at the centre itself every path is straight, whatever the sign of zero)
             ang_eng = np.arctan2(x_eng[:, 1], x_eng[:, 0])
             ang_d = np.arctan2(xd0[:, 1], xd0[:, 0])
-            via = (np.abs(ang_d - ang_eng) > np.pi) & (dot2(xd0, xd0) > 1e-18)
-        self.via_centre[rows] = via
+            self.via_centre[rows] = (np.abs(ang_d - ang_eng) > np.pi) & (dot2(xd0, xd0) > 1e-18)
+        else:
+            self.via_centre[rows] = False
         self.phase[rows] = np.where(ok, APPROACH, RESTART)
         self.dir_a0[rows] = unit(ta0)
-        self.vel[rows] = self._aim(rows, xd0, xa[rows], np.zeros(len(rows), dtype=np.int64))
+        self._aim(rows, xd0, xa[rows], np.zeros(len(rows), dtype=np.int64))
 
     def _approach(
         self, approach: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
@@ -242,9 +242,9 @@ class AnalyticDefender(Policy):
             rows = np.flatnonzero(redo)
             self._aim(rows, xd[rows], xa[rows], k[rows])
 
-    def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """Velocity that reaches the engagement point implied by the attacker's
-        observed position at the planned step (the stored ``vel`` is updated)."""
+    def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> None:
+        """Set ``vel`` of ``rows`` to the velocity that reaches the engagement point
+        implied by the attacker's observed position at the planned step."""
         p = self.params
         via = self.via_centre[rows]
         if np.count_nonzero(via):
@@ -269,9 +269,10 @@ class AnalyticDefender(Policy):
             r_d = np.sqrt(dot2(xd[via], xd[via]))[:, None]
             u[via] = -unit_rows(xd[via]) * np.minimum(1.0, r_d / p.dt)
         n = np.sqrt(dot2(u, u))[:, None]
-        u = np.where(n > 1.0, u / np.maximum(n, 1e-300), u)
+        too_fast = n > 1.0
+        if np.count_nonzero(too_fast):
+            u = np.where(too_fast, u / np.maximum(n, 1e-300), u)
         self.vel[rows] = u
-        return u
 
     def _start_pursuit(
         self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray, eng: np.ndarray
@@ -300,6 +301,8 @@ class AnalyticDefender(Policy):
         los = d / np.maximum(dist, 1e-300)[:, None]  # unit_rows(d), its norm known
         w = (self.ac_r0 + self.epsilon - r)[:, None] * los + p.nu * (c - self.ac_c0)
         close = r / p.gamma <= p.capture_radius + (1.0 + p.nu) * p.dt
+        if not np.count_nonzero(close):
+            return unit_rows(w)
         return np.where(close[:, None], los, unit_rows(w))
 
     # convenience for benchmarks and the CLI

@@ -512,7 +512,9 @@ class BatchGame:
         sensed, so nothing about an unsensed defender reaches the attacker. Values
         lie in the spaces' bounds by construction (positions stay in ``R_E``).
         """
-        out = np.empty((2, self.batch_size, OBS_DIM))
+        # float32 from the start: each entry is computed in float64 and rounded once
+        # on assignment, as astype would
+        out = np.empty((2, self.batch_size, OBS_DIM), dtype=np.float32)
         scaled = self.pos * self._obs_scale
         d = self.pos[0] - self.pos[1]
         seen = dot2(d, d) <= self._rho_a2
@@ -529,8 +531,7 @@ class BatchGame:
         out[1, :, 4] = seen
         out[:, :, 5] = self.t_steps * self._t_scale
         out[:, :, 6] = self._remaining
-        obs = out.astype(np.float32)
-        return obs[0], obs[1]
+        return out[0], out[1]
 
     def observe_defender(self) -> np.ndarray:
         """``(B, 7)`` float32 defender observations (see :meth:`observe`)."""

@@ -93,6 +93,9 @@ def unit_rows(v: np.ndarray) -> np.ndarray:
 def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise dot product over the trailing axis of 2 (an explicit sum: numpy's
     reductions over a length-2 axis are several times slower)."""
+    if a is b:  # a squared norm: one product instead of two, the same bits
+        s = a * a
+        return s[..., 0] + s[..., 1]
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
 
 
