@@ -32,7 +32,7 @@ from cone_env.policy import Policy, engagement_index
 from cone_env.theory import (
     capture_point,
     capture_table,
-    capture_table_lookup,
+    capture_table_point,
     distance_to_target,
     max_radius_in_sector,
 )
@@ -70,6 +70,7 @@ class AnalyticAttacker(Policy):
         self.mode = np.zeros(batch_size, dtype=np.int8)
         self.goal = np.zeros((batch_size, 2))
         self.cmd = np.zeros((batch_size, 2))
+        self.k_near = np.zeros(batch_size)  # first step it may be within a step of its goal
         self.log_mode = np.full((batch_size, n), -1, dtype=np.int8)
         self.log_goal = np.zeros((batch_size, n, 2))
 
@@ -94,17 +95,20 @@ class AnalyticAttacker(Policy):
         if np.count_nonzero(decide):
             rows = np.flatnonzero(decide)
             eng = engagement_index(o[rows], p.num_attackers)
-            self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng)
+            self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng, k[rows])
+        # capture points are reached and held: slow down within a step of the goal,
+        # which no row can be before its k_near (elsewhere the factor is exactly 1)
         hold = self.mode == CAPTURE
-        if not np.count_nonzero(hold):
+        if not np.count_nonzero(hold & (k >= self.k_near)):
             return self.cmd.copy()
-        # capture points are reached and held: slow down on the last step (computed on
-        # the whole batch, which is cheaper than picking the rows at these sizes)
+        # (computed on the whole batch, cheaper than picking the rows at these sizes)
         to_goal = self.goal - xa
         slow = np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)
         return self.cmd * np.where(hold, slow, 1.0)[:, None]
 
-    def _decide(self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray) -> None:
+    def _decide(
+        self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray, k: np.ndarray
+    ) -> None:
         p = self.params
         c, r = apollonius_circle(xa, xd, p.nu)
         # The exact tests only where cheap bounds leave the answer open (the target
@@ -134,7 +138,13 @@ class AnalyticAttacker(Policy):
         mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
         self.mode[rows] = mode
         self.goal[rows] = goal
-        self.cmd[rows] = unit_rows(goal - xa)
+        to_goal = goal - xa
+        self.cmd[rows] = unit_rows(to_goal)
+        # it closes on the goal by at most nu dt a step, and its observed position is
+        # off by float32 rounding (far below the margin)
+        step = p.nu * p.dt
+        margin = 1e-6 * p.r_out
+        self.k_near[rows] = k + np.floor((np.sqrt(dot2(to_goal, to_goal)) - margin) / step)
         self.log_mode[rows, eng] = mode
         self.log_goal[rows, eng] = goal
 
@@ -149,10 +159,10 @@ class AnalyticAttacker(Policy):
         )
         n_tangent = np.count_nonzero(tangent)
         if n_tangent == len(c):  # the common case, without the row picking
-            return capture_table_lookup(self._table, np.arctan2(c[:, 1], c[:, 0]), p.phi)[1]
+            return capture_table_point(self._table, np.arctan2(c[:, 1], c[:, 0]), p.phi)
         out = np.zeros_like(c)
         if n_tangent:
-            _, out[tangent] = capture_table_lookup(
+            out[tangent] = capture_table_point(
                 self._table, np.arctan2(c[tangent, 1], c[tangent, 0]), p.phi
             )
         out[~tangent], _ = capture_point(p, c[~tangent], r[~tangent])

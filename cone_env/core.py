@@ -157,6 +157,8 @@ class StepResult:
     """Defender reward: +1 on capture, else 0 (the attacker's is its negative)."""
     terminated: np.ndarray
     """The episode ended in this step (all ``num_attackers`` engagements played)."""
+    n_ended: int = 0
+    """How many games' engagements ended in this step (``count_nonzero(event)``)."""
 
 
 class BatchGame:
@@ -379,9 +381,8 @@ class BatchGame:
                     s1 = math.sqrt(n1)
                     u[1, 0] = x1 / s1, y1 / s1
                 return u
-        elif u.max() < 1e150 and u.min() > -1e150:  # finite, and squares cannot overflow
-            uu = u * u
-            n2 = uu[..., 0] + uu[..., 1]  # dot2(u, u), bit for bit
+        elif np.abs(u).max() < 1e150:  # finite (NaN fails "<"), and squares cannot overflow
+            n2 = dot2(u, u)
             if n2.max() <= _UNIT2:
                 return u
             # the arithmetic of _scale_to_unit, on the rows of norm > 1 only
@@ -495,7 +496,11 @@ class BatchGame:
         self._t_max = int(self.t_steps.max())
         reward = (event == Event.CAPTURE).astype(np.float64)
         return StepResult(
-            event=event, event_point=event_point, reward=reward, terminated=terminated
+            event=event,
+            event_point=event_point,
+            reward=reward,
+            terminated=terminated,
+            n_ended=len(hit_rows),
         )
 
     # ----------------------------------------------------------- observations

@@ -191,9 +191,8 @@ def _play(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], ba
     while np.count_nonzero(game.done) < game.done.size:
         obs_d, obs_a = game.observe()
         res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
-        ended = res.event > 0
-        if np.count_nonzero(ended):
-            r = rows[ended]
+        if res.n_ended:
+            r = rows[res.event > 0]
             k = game.engagement[r] - 1
             outcomes[r, k] = res.event[r]
             points[r, k] = res.event_point[r]

@@ -709,7 +709,7 @@ def test_attacker_decision_bounds_agree_with_the_exact_tests(phi: float) -> None
     b = rng.uniform(-np.pi, np.pi, n)
     xd = xa + np.stack([d * np.cos(b), d * np.sin(b)], 1)
     att.reset(n)
-    att._decide(np.arange(n), xa, xd, np.zeros(n, dtype=np.int64))
+    att._decide(np.arange(n), xa, xd, np.zeros(n, dtype=np.int64), np.zeros(n))
     c, rr = apollonius_circle(xa, xd, p.nu)
     breach = distance_to_target(p, c) < rr - att.tol
     evade = ~breach & (max_radius_in_sector(c, rr, phi) > p.r_out + att.tol)
@@ -719,5 +719,51 @@ def test_attacker_decision_bounds_agree_with_the_exact_tests(phi: float) -> None
     # one row at a time takes the bounds' shortcut most often
     for i in range(0, n, 20):
         att.reset(1)
-        att._decide(np.arange(1), xa[i : i + 1], xd[i : i + 1], np.zeros(1, dtype=np.int64))
+        one = np.arange(1)
+        att._decide(one, xa[i : i + 1], xd[i : i + 1], np.zeros(1, dtype=np.int64), np.zeros(1))
         assert att.mode[0] == expect[i]
+
+
+class _HoldChecked(Policy):
+    """Wraps the analytic attacker; after each command, recomputes its slow-down at
+    the goal on every row (the law without the k_near guard) and records mismatches."""
+
+    roles = ("attacker",)
+
+    def __init__(self, inner: AnalyticAttacker) -> None:
+        super().__init__(inner.params, "attacker")
+        self.inner = inner
+        self.mismatches = 0
+        self.slowed = 0
+
+    def reset(self, batch_size, seeds=None) -> None:
+        super().reset(batch_size, seeds)
+        self.inner.reset(batch_size, seeds)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        u = self.inner.act(obs)
+        p, a = self.params, self.inner
+        xa = obs[:, 0:2].astype(np.float64) * p.r_out
+        dist = np.sqrt(((a.goal - xa) ** 2).sum(1))
+        hold = a.mode == 3  # CAPTURE
+        slow = np.where(hold, np.minimum(dist / (p.nu * p.dt), 1.0), 1.0)
+        self.mismatches += int((u != a.cmd * slow[:, None]).any(axis=1).sum())
+        self.slowed += int((slow < 1.0).sum())
+        return u
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_attacker_slows_down_at_its_goal_exactly_as_the_unguarded_law(seed: int) -> None:
+    """The attacker skips its slow-down arithmetic until a row may be within a step of
+    its capture point (k_near); its commands are those of the law applied to every
+    row on every step, bit for bit, over random games that slow down often."""
+    rng = np.random.default_rng(seed)
+    total = 0
+    for p in (PAPER.replace(num_attackers=10), *(_random_params(rng) for _ in range(4))):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # outside the Assumptions
+            d, a = AnalyticDefender(p), _HoldChecked(AnalyticAttacker(p))
+        _rollout(p, [int(s) for s in rng.integers(0, 2**31, 8)], d, a)
+        assert a.mismatches == 0, p
+        total += a.slowed
+    assert total >= 5  # the slow-down happened

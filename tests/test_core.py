@@ -511,6 +511,7 @@ def test_fast_path_changes_nothing(phi: float) -> None:
             np.testing.assert_array_equal(rf.event, rs.event)
             assert rf.event_point.tobytes() == rs.event_point.tobytes()
             np.testing.assert_array_equal(rf.reward, rs.reward)
+            assert rf.n_ended == rs.n_ended == np.count_nonzero(rs.event)
         np.testing.assert_array_equal(fast.counts, slow.counts)
         np.testing.assert_array_equal(fast.t_steps, slow.t_steps)
         for x, y in zip(fast.observe(), slow.observe(), strict=True):
@@ -573,7 +574,7 @@ def test_a_step_without_events_returns_the_shared_read_only_result() -> None:
         q = g.pos + g._commands(u_d, u_a) * g._speed
         assert not g._quiet(g.pos, q)[0][0]
         res = g.step(u_d, u_a)
-        assert not res.event.any()
+        assert not res.event.any() and res.n_ended == 0
         for a in (res.event, res.event_point, res.reward, res.terminated):
             assert not a.flags.writeable and not a.any()
         with pytest.raises(ValueError):

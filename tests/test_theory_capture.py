@@ -15,6 +15,8 @@ from cone_env.theory import (
     capture_point,
     capture_probability,
     capture_table,
+    capture_table_lookup,
+    capture_table_point,
     engagement_configuration,
     in_engagement_set,
     markov_bound_curve,
@@ -69,6 +71,25 @@ def test_capture_table_shape_and_bounds() -> None:
     np.testing.assert_allclose(tab.value.max(), q_star(P0), atol=1e-9)
     np.testing.assert_allclose(tab.value[feas].min(), p_star(P0), atol=2e-3)
     assert tab.value[feas].min() >= p_star(P0) - 1e-6
+
+
+@pytest.mark.parametrize("p", [P0, GameParams(phi=2.0)], ids=["paper", "nonconvex"])
+def test_capture_table_lookups_match_the_exact_capture_point(p: GameParams) -> None:
+    """Value and point read from the table for tangent ACs at random angles (both
+    signs) against eq. capture_point solved directly: the point within the table's
+    angular step, the value within its interpolation error; the point-only lookup is
+    the lookup's point, bit for bit."""
+    tab = capture_table(p)
+    psi = np.random.default_rng(4).uniform(-tab.psi_max, tab.psi_max, 200) * 0.98
+    c0 = p.r0 + p.ac_radius
+    pt, val = capture_point(p, c0 * unit(psi), p.ac_radius)
+    v_tab, pt_tab = capture_table_lookup(tab, psi, p.phi)
+    step = tab.psi[1] - tab.psi[0]
+    ok = np.isfinite(val)
+    assert ok.sum() > 150
+    np.testing.assert_allclose(v_tab[ok], val[ok], atol=1e-4)
+    assert (np.linalg.norm(pt_tab[ok] - pt[ok], axis=1) <= (c0 + p.ac_radius) * step).all()
+    np.testing.assert_array_equal(capture_table_point(tab, psi, p.phi), pt_tab)
 
 
 def test_q_star_point_is_the_far_point() -> None:

@@ -45,6 +45,7 @@ from cone_env.theory.capture import (
     capture_probability,
     capture_table,
     capture_table_lookup,
+    capture_table_point,
     p_model,
 )
 from cone_env.theory.conditions import (
@@ -105,6 +106,7 @@ __all__ = [
     "capture_probability",
     "capture_table",
     "capture_table_lookup",
+    "capture_table_point",
     "critical_theta_guard_rhs",
     "critical_theta_rhs",
     "critical_times",

@@ -33,6 +33,7 @@ __all__ = [
     "capture_probability",
     "capture_table",
     "capture_table_lookup",
+    "capture_table_point",
     "p_model",
 ]
 
@@ -300,11 +301,18 @@ def capture_table_lookup(
     table: CaptureTable, psi: np.ndarray, phi: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """(value, capture point) of the tangent AC at angle ``psi`` from the table: value by
-    linear interpolation, point from the nearest entry rotated to ``psi`` (angle clamped
-    to the cone), mirrored for ``psi < 0``."""
+    linear interpolation, point by :func:`capture_table_point`."""
+    step = table.psi[1] - table.psi[0]
+    value = uniform_interp(np.abs(psi), 0.0, step, table.value)
+    return value, capture_table_point(table, psi, phi)
+
+
+def capture_table_point(table: CaptureTable, psi: np.ndarray, phi: float) -> np.ndarray:
+    """Capture point (eq. capture_point) of the tangent AC at angle ``psi`` from the
+    table: the nearest entry rotated to ``psi`` (angle clamped to the cone), mirrored
+    for ``psi < 0``."""
     a = np.abs(psi)
     step = table.psi[1] - table.psi[0]
-    value = uniform_interp(a, 0.0, step, table.value)
     k = np.minimum(np.rint(a / step).astype(np.intp), table.psi.size - 1)  # a >= 0
     base = table.point[k]
     rr = hypot2(base)
@@ -312,4 +320,4 @@ def capture_table_lookup(
         np.maximum(np.arctan2(base[..., 1], base[..., 0]) + (a - table.psi[k]), -phi), phi
     )
     ang = np.where(psi < 0.0, -ang, ang)
-    return value, rr[..., None] * unit(ang)
+    return rr[..., None] * unit(ang)

@@ -24,7 +24,7 @@ from cone_env.theory._util import (
     uniform_interp,
     wrap,
 )
-from cone_env.theory.capture import capture_point, capture_table, capture_table_lookup
+from cone_env.theory.capture import capture_point, capture_table, capture_table_point
 from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact, tangent_theta
 from cone_env.theory.reach import ENGAGEMENTS, _tangent_param
 
@@ -296,7 +296,7 @@ def stackelberg_simplified(
             )
             val = np.where(np.isfinite(val_exact), val_exact, val)
         else:
-            _, cp = capture_table_lookup(table, wrap(ta + sg * cand.psi_rel[k]), params.phi)
+            cp = capture_table_point(table, wrap(ta + sg * cand.psi_rel[k]), params.phi)
     # (the two fix-ups below are skipped when they change nothing: the planner's hot path)
     if np.count_nonzero(chosen) < B:
         th = np.where(chosen, th, 0.0)
