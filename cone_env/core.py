@@ -385,11 +385,9 @@ class BatchGame:
             n2 = dot2(u, u)
             if n2.max() <= _UNIT2:
                 return u
-            # the arithmetic of _scale_to_unit, on the rows of norm > 1 only
-            n2 = n2.ravel()
-            rows = np.flatnonzero(n2 > _UNIT2)
-            u2 = u.reshape(2 * b, 2)
-            u2[rows] /= np.sqrt(n2[rows])[:, None]
+            # the arithmetic of _scale_to_unit: rows of norm > 1 divided by their norm,
+            # the others by 1 (exactly themselves), without picking rows
+            u /= np.where(n2 > _UNIT2, np.sqrt(n2), 1.0)[..., None]
             return u
         u[0] = validate_actions(u[0], b, "defender")
         u[1] = validate_actions(u[1], b, "attacker")

@@ -191,9 +191,10 @@ def _slide_rows(
     k = (lam[:, 1] < lam[:, 0]).astype(np.intp)
     wall = np.minimum(lam[:, 0], lam[:, 1]) < np.inf
     if np.count_nonzero(wall):
-        kk = k[wall]
-        s = np.maximum(dot2(q[wall], w[kk]), 0.0)
-        q[wall] = s[:, None] * w[kk]
+        # (on every row and kept where a wall is hit: cheaper than picking the rows)
+        wk = w[k]
+        s = np.maximum(dot2(q, wk), 0.0)
+        q = np.where(wall[:, None], s[:, None] * wk, q)
     outside = ~in_sector(q, phi, tol=0.0)
     if np.count_nonzero(outside):
         q[outside] = _project_to_sector(q[outside], phi)
@@ -206,8 +207,9 @@ def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
     s = np.maximum(x[:, 0:1] * w[:, 0] + x[:, 1:2] * w[:, 1], 0.0)  # (B, 2)
     cand = s[..., None] * w  # (B, 2, 2)
     diff = cand - x[:, None, :]
-    k = np.argmin(dot2(diff, diff), axis=1)
-    return cand[np.arange(len(k)), k]
+    d2 = dot2(diff, diff)
+    # the nearer ray, the first on a tie (argmin's choice, without its overhead)
+    return np.where((d2[:, 1] < d2[:, 0])[:, None], cand[:, 1], cand[:, 0])
 
 
 def project_to_environment(p: np.ndarray, q: np.ndarray, params: GameParams) -> np.ndarray:
