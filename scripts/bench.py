@@ -6,8 +6,9 @@ Sections (``--skip`` takes their names): ``envs`` (AEC and parallel env under
 pre-sampled random actions, MPE simple_tag as an outside reference when
 ``mpe2`` is installed), ``core`` (the batched core at batch 1, 64, 1024, 16384, and
 the same step as a numba loop, scripts/bench_numba.py, when numba is installed),
-``evaluator`` (analytic vs analytic, 100 trials x 200 arrivals, and the same
-policies through the AEC env), ``planning`` (the analytic defender's planning
+``evaluator`` (analytic vs analytic, 100 trials x 200 arrivals in one process
+and shared among one forked process per core, and the same policies through
+the AEC env), ``planning`` (the analytic defender's planning
 time per arrival), ``theory`` (scripts/bench_theory.py), ``sb3`` (PPO on the
 batched VecEnv and on DummyVecEnv, same hyperparameters). Each figure is
 printed beside its goal; wall time and the process's CPU time are both given
@@ -202,29 +203,44 @@ def bench_evaluator(quick: bool) -> list[Row]:
     rows = []
     trials, arrivals = (100, 20) if quick else (100, 200)
     evaluate("analytic", "analytic", trials=2, attackers=2)  # build the theory tables
-    wall, cpu, res = _timed(
-        lambda: evaluate("analytic", "analytic", trials=trials, attackers=arrivals, seed=0)
-    )
-    mean, _ = res.summary()
-    rows.append(
-        _row(
-            f"evaluator analytic vs analytic, {trials} x {arrivals}, wall time",
-            wall,
-            "s",
-            "< 10 s" if not quick else "",
-            cpu_s=cpu,
-            capture_pct=mean,
+    results = {}
+    # one process, then the trials shared among one forked process per core (the
+    # default of cone-eval run); the result is the same bit for bit
+    for workers in (1, "auto"):
+        wall, cpu, res = _timed(
+            lambda w=workers: evaluate(
+                "analytic", "analytic", trials=trials, attackers=arrivals, seed=0, workers=w
+            )
         )
-    )
-    rows.append(
-        _row(
-            "evaluator analytic vs analytic, env-steps/s",
-            res.env_steps / wall,
-            "steps/s",
-            "",
-            us_per_env_step=1e6 * wall / res.env_steps,
+        results[workers] = res
+        label = "1 process" if workers == 1 else f"{res.workers} worker processes"
+        rows.append(
+            _row(
+                f"evaluator analytic vs analytic, {trials} x {arrivals}, {label}, wall time",
+                wall,
+                "s",
+                "< 10 s" if not quick and workers != 1 else "",
+                cpu_s_of_this_process=cpu,
+                capture_pct=res.summary()[0],
+                workers=res.workers,
+            )
         )
-    )
+        rows.append(
+            _row(
+                f"evaluator analytic vs analytic, {label}, env-steps/s",
+                res.env_steps / wall,
+                "steps/s",
+                "",
+                us_per_env_step=1e6 * wall / res.env_steps,
+            )
+        )
+    one, many = results[1], results["auto"]
+    if not (
+        np.array_equal(one.outcomes, many.outcomes)
+        and np.array_equal(one.event_points, many.event_points)
+        and one.env_steps == many.env_steps
+    ):
+        raise AssertionError("the worker processes changed the result")
     rows += _evaluator_parts(trials, 50 if not quick else arrivals)
     # the same policies through the AEC env, one game at a time
     p = GameParams(num_attackers=3 if quick else 10)
