@@ -85,24 +85,23 @@ class AnalyticAttacker(Policy):
         # from the float32 observations every step.
         p = self.params
         o = np.asarray(obs, dtype=np.float64)
-        xa = o[:, 0:2] * p.r_out
         k = np.rint(o[:, 5] * self._steps_per_unit_time)
         new = k == 0
         if np.count_nonzero(new):
             self.mode[new] = RADIAL
-            self.cmd[new] = -unit_rows(xa[new])
+            self.cmd[new] = -unit_rows(o[new, 0:2] * p.r_out)
         decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
         if np.count_nonzero(decide):
             rows = np.flatnonzero(decide)
             eng = engagement_index(o[rows], p.num_attackers)
-            self._decide(rows, xa[rows], o[rows, 2:4] * p.r_out, eng, k[rows])
+            self._decide(rows, o[rows, 0:2] * p.r_out, o[rows, 2:4] * p.r_out, eng, k[rows])
         # capture points are reached and held: slow down within a step of the goal,
         # which no row can be before its k_near (elsewhere the factor is exactly 1)
         hold = self.mode == CAPTURE
         if not np.count_nonzero(hold & (k >= self.k_near)):
             return self.cmd.copy()
         # (computed on the whole batch, cheaper than picking the rows at these sizes)
-        to_goal = self.goal - xa
+        to_goal = self.goal - o[:, 0:2] * p.r_out
         slow = np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)
         return self.cmd * np.where(hold, slow, 1.0)[:, None]
 

@@ -169,16 +169,14 @@ class AnalyticDefender(Policy):
                 n_approach = np.count_nonzero(approach)
         if n_approach:
             self._approach(approach, xd, xa, k)
-        u = np.where(approach[:, None], self.vel, 0.0)
-        pursue = phase == PURSUE
-        if np.count_nonzero(pursue):
-            u = np.where(pursue[:, None], self._pursue(xd, xa, d, np.sqrt(d2)), u)
-        restart = phase == RESTART
-        if np.count_nonzero(restart):
+        # each row's command is its phase's law (idle: stand still)
+        laws: list[np.ndarray | float] = [0.0, self.vel, 0.0, 0.0]
+        if np.count_nonzero(phase == PURSUE):
+            laws[PURSUE] = self._pursue(xd, xa, d, np.sqrt(d2))
+        if np.count_nonzero(phase == RESTART):
             r = np.sqrt(dot2(xd, xd))[:, None]
-            to_centre = -(xd / np.maximum(r, 1e-300)) * np.minimum(r / p.dt, 1.0)
-            u = np.where(restart[:, None], to_centre, u)
-        return u
+            laws[RESTART] = -(xd / np.maximum(r, 1e-300)) * np.minimum(r / p.dt, 1.0)
+        return np.choose(phase[:, None], laws)
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
         return engagement_index(obs, self.params.num_attackers)
@@ -237,7 +235,10 @@ class AnalyticDefender(Policy):
         p = self.params
         pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0
         off = xa - pred
-        redo = approach & ((dot2(off, off) > (1e-5 * p.r_out) ** 2) | self.via_centre)
+        redo = dot2(off, off) > (1e-5 * p.r_out) ** 2
+        if p.phi > np.pi / 2:  # (only a non-convex cone has paths through the centre)
+            redo |= self.via_centre
+        redo &= approach
         if np.count_nonzero(redo):
             rows = np.flatnonzero(redo)
             self._aim(rows, xd[rows], xa[rows], k[rows])
