@@ -668,7 +668,8 @@ def report_markdown(summary: dict[str, Any]) -> str:
     w(
         f"cone-env {s['version']}; {s['trials']} trials × {s['attackers']} arrivals per run, "
         f"seed {s['seed']} (every run uses the same per-trial seeds, hence the same arrival "
-        f"angles); total wall time {s['wall_s']:.1f} s.  "
+        f"angles); total wall time {s['wall_s']:.1f} s, full-dynamics runs on "
+        f"{s['full_dynamics'].get('workers', 1)} process(es) each.  "
     )
     p = GameParams(**s["params"])
     w(f"Base parameters: {p.short()}, dt={p.dt:g}, capture_radius={p.capture_radius:g}.")
