@@ -155,8 +155,9 @@ def resolve_workers(workers: int | str, trials: int, policies: Sequence[Policy] 
     """The number of processes :func:`evaluate` uses: ``workers`` (at most one per
     trial), or for ``"auto"`` one per CPU core this process may use, but one when a
     policy is not ``fork_safe`` (an SB3 model: torch and forked processes are best
-    kept apart) or the platform cannot fork."""
-    can_fork = "fork" in mp.get_all_start_methods()
+    kept apart), the platform cannot fork or this process is a daemon (which may not
+    have children, e.g. a ``multiprocessing.Pool`` worker)."""
+    can_fork = "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
     if workers == "auto":
         if not can_fork or not all(p.fork_safe for p in policies):
             return 1
@@ -165,7 +166,9 @@ def resolve_workers(workers: int | str, trials: int, policies: Sequence[Policy] 
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1 or 'auto', got {workers!r}")
     if workers > 1 and not can_fork:
-        raise ValueError(f"workers={workers} needs the 'fork' start method, not on this platform")
+        raise ValueError(
+            f"workers={workers} needs forked processes: not on this platform or in a daemon"
+        )
     return min(int(workers), trials)
 
 

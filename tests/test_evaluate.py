@@ -132,6 +132,27 @@ def test_workers_resolution() -> None:
     assert evaluate("random", "random", FAST, trials=1, attackers=1, workers=8).workers == 1
 
 
+def _resolve_in_a_daemon(conn) -> None:
+    p = [make_policy("random", r, FAST) for r in ("defender", "attacker")]
+    try:
+        auto = resolve_workers("auto", 10, p)
+        resolve_workers(2, 10, p)
+        conn.send((auto, "no error"))
+    except ValueError as e:
+        conn.send((auto, str(e)))
+
+
+def test_a_daemon_process_plays_alone() -> None:
+    """A daemon (a Pool worker, say) may not fork: 'auto' gives 1, an explicit number of
+    workers a clear error instead of multiprocessing's assertion."""
+    recv, send = mp.get_context("fork").Pipe(duplex=False)
+    proc = mp.get_context("fork").Process(target=_resolve_in_a_daemon, args=(send,), daemon=True)
+    proc.start()
+    auto, err = recv.recv()
+    proc.join()
+    assert auto == 1 and "daemon" in err
+
+
 @pytest.mark.parametrize("workers", [0, -2, 1.5, True, "two", None])
 def test_bad_workers(workers) -> None:
     with pytest.raises(ValueError, match="workers"):
