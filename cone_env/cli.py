@@ -789,9 +789,9 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def _bar(args: argparse.Namespace, total: int, desc: str) -> Any:
-    from tqdm import tqdm
+    from cone_env._progress import progress_bar
 
-    return tqdm(total=total, desc=desc, unit="engagement", disable=not _progress(args), leave=False)
+    return progress_bar(total, desc, "engagement", _progress(args), leave=False)
 
 
 def _even(img: Any) -> Any:

@@ -12,7 +12,6 @@ import functools
 import math
 import multiprocessing as mp
 import os
-import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from cone_env import __version__
+from cone_env._progress import NoBar, progress_bar
 from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.params import GameParams
 from cone_env.policy import Policy, make_policy, policy_seeds
@@ -143,14 +143,6 @@ class EvalResult:
         }
 
 
-def _progress(total: int, enabled: bool | None, desc: str) -> Any:
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="engagement", disable=not enabled, leave=False)
-
-
 def resolve_workers(workers: int | str, trials: int, policies: Sequence[Policy] = ()) -> int:
     """The number of processes :func:`evaluate` uses: ``workers`` (at most one per
     trial), or for ``"auto"`` one per CPU core this process may use, but one when a
@@ -265,16 +257,11 @@ def _play_forked(
 
 def _child(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], conn: Any) -> None:
     try:
-        conn.send(("ok", _play(pol_d, pol_a, params, seeds, _NoBar())))
+        conn.send(("ok", _play(pol_d, pol_a, params, seeds, NoBar())))
     except BaseException:  # the parent raises it
         conn.send(("error", traceback.format_exc()))
     finally:
         conn.close()
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
 
 
 def evaluate(
@@ -318,7 +305,9 @@ def evaluate(
     pol_a = make_policy(attacker, "attacker", params)
     n_workers = resolve_workers(workers, t_n, (pol_d, pol_a))
     n = params.num_attackers
-    open_bar = functools.partial(_progress, t_n * n, progress, f"{pol_d.name} vs {pol_a.name}")
+    open_bar = functools.partial(
+        progress_bar, t_n * n, f"{pol_d.name} vs {pol_a.name}", "engagement", progress, leave=False
+    )
     t0 = time.perf_counter()
     if n_workers == 1:
         with open_bar() as bar:

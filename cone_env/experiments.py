@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from cone_env import __version__
+from cone_env._progress import progress_bar
 from cone_env.evaluate import EvalResult, diagnostics, evaluate, mean_ci95, t_quantile_975
 from cone_env.params import GameParams
 from cone_env.theory import (
@@ -143,15 +144,11 @@ def abstract_run(
     """Abstract Monte-Carlo of Algorithm 1 (:func:`cone_env.theory.abstract_monte_carlo`) in
     chunks of trials, for a progress bar; trial t uses ``SeedSequence(seed).spawn(T)[t]``
     whatever the chunking, so the result equals one call with all trials."""
-    from tqdm import tqdm
-
     if trials < 1 or attackers < 1:
         raise ValueError("trials and attackers must be >= 1")
     seeds = np.random.SeedSequence(seed).spawn(trials)
     parts: list[MonteCarloResult] = []
-    with tqdm(
-        total=trials, desc="abstract Monte-Carlo", unit="trial", disable=not progress, leave=False
-    ) as bar:
+    with progress_bar(trials, "abstract Monte-Carlo", "trial", progress, leave=False) as bar:
         for i in range(0, trials, chunk):
             part = seeds[i : i + chunk]
             parts.append(abstract_monte_carlo(params, len(part), attackers, part))
@@ -522,8 +519,6 @@ def run_paper(
     called after each run. ``workers``: processes per full-dynamics run (see
     :func:`~cone_env.evaluate.evaluate`).
     """
-    from tqdm import tqdm
-
     if trials < 1 or attackers < 1:
         raise ValueError("trials and attackers must be >= 1")
     angles = [float(a) for a in angles_deg]
@@ -538,7 +533,7 @@ def run_paper(
     walls: dict[Job, float] = {}
     jobs = list(dict.fromkeys([*full_plan.values(), *abs_plan.values()]))
     t_start = time.perf_counter()
-    with tqdm(total=len(jobs), desc="cone-eval paper", unit="run", disable=not progress) as bar:
+    with progress_bar(len(jobs), "cone-eval paper", "run", progress) as bar:
         for job in jobs:
             kind, d, a, p = job
             bar.set_postfix_str(

@@ -10,6 +10,8 @@ import math
 import multiprocessing as mp
 import os
 import statistics
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -130,6 +132,23 @@ def test_workers_resolution() -> None:
 
     assert resolve_workers("auto", 1000, [Unforkable(FAST), p[1]]) == 1
     assert evaluate("random", "random", FAST, trials=1, attackers=1, workers=8).workers == 1
+
+
+def test_no_thread_is_left_to_be_forked() -> None:
+    """A hidden progress bar is no tqdm bar (whose monitor thread would outlive it), so
+    a process that evaluated once still forks its next workers with no other thread."""
+    code = (
+        "import threading\n"
+        "from cone_env.evaluate import evaluate\n"
+        "from cone_env.experiments import abstract_run\n"
+        "from cone_env.params import GameParams\n"
+        "p = GameParams(dt=0.1, capture_radius=0.1)\n"
+        "evaluate('analytic', 'analytic', p, trials=4, attackers=2, workers=2)\n"
+        "abstract_run(p, 3, 3, 0)\n"
+        "print(threading.active_count())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1", out.stdout + out.stderr
 
 
 def _resolve_in_a_daemon(conn) -> None:
