@@ -79,8 +79,11 @@ def _int_at_least(low: int, what: str) -> Callable[[str], int]:
 _positive_int = _int_at_least(1, "an integer >= 1")
 
 
+_worker_count = _int_at_least(1, "an integer >= 1 or 'auto'")
+
+
 def _workers(text: str) -> int | str:
-    return "auto" if text == "auto" else _positive_int(text)
+    return "auto" if text == "auto" else _worker_count(text)
 
 
 def _add_workers(p: argparse.ArgumentParser) -> None:
