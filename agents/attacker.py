@@ -114,27 +114,28 @@ class AnalyticAttacker(Policy):
         # lies in the disc of radius r0, the AC within |c| + r of the apex); the margin
         # is far above rounding, so the answers are the exact tests' own.
         cn = np.sqrt(dot2(c, c))
-        no = np.zeros(len(rows), dtype=bool)
-        breach = no
         margin = 1e-9 * p.r_out
-        if np.count_nonzero(cn - p.r0 <= r - self.tol + margin):
-            breach = distance_to_target(p, c) < r - self.tol
-        evade = no
-        if np.count_nonzero(cn + r >= p.r_out + self.tol - margin):
-            evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
-        capture = ~breach & ~evade
-        n_capture = np.count_nonzero(capture)
-        if n_capture == len(rows):  # the common case: the defender offers a capture
-            goal = self._capture_points(c, r)
+        maybe_breach = np.count_nonzero(cn - p.r0 <= r - self.tol + margin)
+        maybe_evade = np.count_nonzero(cn + r >= p.r_out + self.tol - margin)
+        mode: np.ndarray | int
+        if not (maybe_breach or maybe_evade):  # the common case: the defender offers a capture
+            mode = CAPTURE
+            goal = self._capture_points(c, r, cn)
         else:
+            no = np.zeros(len(rows), dtype=bool)
+            breach = distance_to_target(p, c) < r - self.tol if maybe_breach else no
+            evade = no
+            if maybe_evade:
+                evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
+            capture = ~breach & ~evade
             goal = np.zeros((len(rows), 2))
             if np.count_nonzero(breach):
                 goal[breach] = _nearest_target_point(p, c[breach])
             if np.count_nonzero(evade):
                 goal[evade] = _nearest_outer_point(p, c[evade])
-            if n_capture:
-                goal[capture] = self._capture_points(c[capture], r[capture])
-        mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
+            if np.count_nonzero(capture):
+                goal[capture] = self._capture_points(c[capture], r[capture], cn[capture])
+            mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
         self.mode[rows] = mode
         self.goal[rows] = goal
         to_goal = goal - xa
@@ -147,15 +148,14 @@ class AnalyticAttacker(Policy):
         self.log_mode[rows, eng] = mode
         self.log_goal[rows, eng] = goal
 
-    def _capture_points(self, c: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """eq. capture_point for each AC; a (near-)tangent AC, which is what the
-        analytic defender offers, is read from the tangent-AC table (same argmin
-        up to the table's resolution), any other is searched."""
+    def _capture_points(self, c: np.ndarray, r: np.ndarray, cn: np.ndarray) -> np.ndarray:
+        """eq. capture_point for each AC (centre ``c`` at distance ``cn`` from the apex,
+        radius ``r``); a (near-)tangent AC, which is what the analytic defender offers,
+        is read from the tangent-AC table (same argmin up to the table's resolution),
+        any other is searched."""
         p = self.params
         tol = 1e-3 * p.rho_a
-        tangent = (np.abs(np.sqrt(dot2(c, c)) - (p.r0 + p.ac_radius)) < tol) & (
-            np.abs(r - p.ac_radius) < tol
-        )
+        tangent = (np.abs(cn - (p.r0 + p.ac_radius)) < tol) & (np.abs(r - p.ac_radius) < tol)
         n_tangent = np.count_nonzero(tangent)
         if n_tangent == len(c):  # the common case, without the row picking
             return capture_table_point(self._table, np.arctan2(c[:, 1], c[:, 0]), p.phi)

@@ -221,7 +221,6 @@ def stackelberg_simplified(
     yr = (cos_a * xd[:, 1] - sin_a * xd[:, 0])[:, None]
     th_d = np.arctan2(xd[:, 1], xd[:, 0])
     side = np.where(th_d - ta >= 0.0, 1.0, -1.0)  # sign index 0: the defender's side
-    far = np.abs(th_d - ta) > math.pi  # the non-convex rule (only when phi > pi/2)
     start_ok = np.hypot(xr[:, 0] - params.r_out, yr[:, 0]) >= params.rho_a - tol
     step = table.psi[1] - table.psi[0]
     # (B, n, 2) arrays, the sign of theta last (index 0: the defender's side); values
@@ -238,10 +237,9 @@ def stackelberg_simplified(
         if nonconvex == "geodesic":
             far_c = np.abs(th_d[:, None, None] - (ta3 + sg * phi_eng)) > math.pi
             deficit = np.where(far_c, via, deficit)
-        elif nonconvex == "cap":
-            deficit = np.where(far[:, None, None], np.inf, deficit)
-        else:
-            deficit = np.where(far[:, None, None], via, deficit)
+        else:  # the rule on the entry angle
+            far = (np.abs(th_d - ta) > math.pi)[:, None, None]
+            deficit = np.where(far, np.inf if nonconvex == "cap" else via, deficit)
     abs_psi = np.abs(wrap(ta3 + sg * cand.psi_rel[:, None]))  # wide cones: |psi| may pass pi
     value = uniform_interp(abs_psi, 0.0, step, table.value)
     ok = (np.abs(ta3 + sg * phi_eng) <= params.phi + 1e-12) & (abs_psi <= table.psi_max)
