@@ -70,7 +70,9 @@ class AnalyticAttacker(Policy):
         self.mode = np.zeros(batch_size, dtype=np.int8)
         self.goal = np.zeros((batch_size, 2))
         self.cmd = np.zeros((batch_size, 2))
-        self.k_near = np.zeros(batch_size)  # first step it may be within a step of its goal
+        # first step at which a row holding a capture point may be within a step of it
+        # (inf in the other modes, so the guard needs no mode test)
+        self.k_near = np.full(batch_size, np.inf)
         self.log_mode = np.full((batch_size, n), -1, dtype=np.int8)
         self.log_goal = np.zeros((batch_size, n, 2))
 
@@ -89,6 +91,7 @@ class AnalyticAttacker(Policy):
         new = k == 0
         if np.count_nonzero(new):
             self.mode[new] = RADIAL
+            self.k_near[new] = np.inf
             self.cmd[new] = -unit_rows(o[new, 0:2] * p.r_out)
         decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
         if np.count_nonzero(decide):
@@ -97,9 +100,9 @@ class AnalyticAttacker(Policy):
             self._decide(rows, o[rows, 0:2] * p.r_out, o[rows, 2:4] * p.r_out, eng, k[rows])
         # capture points are reached and held: slow down within a step of the goal,
         # which no row can be before its k_near (elsewhere the factor is exactly 1)
-        hold = self.mode == CAPTURE
-        if not np.count_nonzero(hold & (k >= self.k_near)):
+        if not np.count_nonzero(k >= self.k_near):
             return self.cmd.copy()
+        hold = self.mode == CAPTURE
         # (computed on the whole batch, cheaper than picking the rows at these sizes)
         to_goal = self.goal - o[:, 0:2] * p.r_out
         slow = np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)
@@ -144,7 +147,8 @@ class AnalyticAttacker(Policy):
         # off by float32 rounding (far below the margin)
         step = p.nu * p.dt
         margin = 1e-6 * p.r_out
-        self.k_near[rows] = k + np.floor((np.sqrt(dot2(to_goal, to_goal)) - margin) / step)
+        k_near = k + np.floor((np.sqrt(dot2(to_goal, to_goal)) - margin) / step)
+        self.k_near[rows] = np.where(mode == CAPTURE, k_near, np.inf)
         self.log_mode[rows, eng] = mode
         self.log_goal[rows, eng] = goal
 

@@ -99,7 +99,11 @@ class AnalyticDefender(Policy):
         self.via_centre = np.zeros(b, dtype=bool)
         self.ac_c0 = np.zeros((b, 2))
         self.ac_r0 = np.zeros(b)
-        self.vel = np.zeros((b, 2))  # planned approach velocity
+        # each phase's command for every row (IDLE's stays zero), so a step's commands
+        # are one gather by phase; the APPROACH row is the planned approach velocity
+        self._laws = np.zeros((4, b, 2))
+        self._rows = np.arange(b)
+        self.vel = self._laws[APPROACH]
         self.dir_a0 = np.zeros((b, 2))  # the attacker's entry direction
         # one row of the log per engagement (see engagement_log)
         self.log_capturable = np.zeros((b, n), dtype=bool)
@@ -151,11 +155,11 @@ class AnalyticDefender(Policy):
             self._plan(np.flatnonzero(new), xd, xa, self._engagement_index(o))
 
         phase = self.phase
-        approach = phase == APPROACH
-        n_approach = np.count_nonzero(approach)
+        n_phase = np.bincount(phase, minlength=4)  # rows in each phase
         d = xa - xd
         d2 = dot2(d, d)
-        if n_approach:
+        if n_phase[APPROACH]:
+            approach = phase == APPROACH
             # full information starts when the attacker senses us, or at the planned time
             sensed = d2 <= p.rho_a**2 * (1.0 + 1e-9)
             start = approach & (sensed | (k >= self.k_eng))
@@ -166,17 +170,18 @@ class AnalyticDefender(Policy):
                 self.log_sensed_early[rows[early], eng[early]] = True
                 self._start_pursuit(rows, xd[rows], xa[rows], k[rows], eng)
                 approach &= ~start
-                n_approach = np.count_nonzero(approach)
-        if n_approach:
-            self._approach(approach, xd, xa, k)
-        # each row's command is its phase's law (idle: stand still)
-        laws: list[np.ndarray | float] = [0.0, self.vel, 0.0, 0.0]
-        if np.count_nonzero(phase == PURSUE):
+                n_phase = np.bincount(phase, minlength=4)
+            if n_phase[APPROACH]:
+                self._approach(approach, xd, xa, k)
+        # each row's command is its phase's law (idle: stand still); a law is updated
+        # only when some row follows it, and only those rows read it
+        laws = self._laws
+        if n_phase[PURSUE]:
             laws[PURSUE] = self._pursue(xd, xa, d, np.sqrt(d2))
-        if np.count_nonzero(phase == RESTART):
+        if n_phase[RESTART]:
             r = np.sqrt(dot2(xd, xd))[:, None]
             laws[RESTART] = -(xd / np.maximum(r, 1e-300)) * np.minimum(r / p.dt, 1.0)
-        return np.choose(phase[:, None], laws)
+        return laws[phase, self._rows]
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
         return engagement_index(obs, self.params.num_attackers)

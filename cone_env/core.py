@@ -306,12 +306,25 @@ class BatchGame:
         quiet, inside = self._quiet(p0, q)
         # np.count_nonzero is a much cheaper any()/all() than the ndarray methods on the
         # small masks of the hot loop (here and in the agents)
-        if self._all_live and np.count_nonzero(quiet) == quiet.size:
-            # no game touches a boundary or can end: the exact step would return q
+        if self._all_live:
+            if np.count_nonzero(quiet) == quiet.size:
+                # no game touches a boundary or can end: the exact step would return q
+                self.pos = q
+                self.steps += 1
+                self.t_steps += 1
+                self._t_max += 1
+                return self._nothing
+        elif np.count_nonzero(quiet | self.done) == quiet.size:
+            # the same with some games finished (the tail of a batched evaluation):
+            # those stay where they are and count no steps, as in the exact step
+            done = self.done
+            q[:, done] = p0[:, done]
+            live = ~done
             self.pos = q
-            self.steps += 1
-            self.t_steps += 1
-            self._t_max += 1
+            self.steps += live
+            self.t_steps += live
+            if np.count_nonzero(live):
+                self._t_max += 1
             return self._nothing
         return self._step_exact(p0, q, quiet, inside)
 

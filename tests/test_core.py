@@ -484,8 +484,8 @@ def test_batched_games_equal_single_games(phi: float) -> None:
 
 @pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
 def test_fast_path_changes_nothing(phi: float) -> None:
-    # many attackers so that no game finishes (a finished game disables the fast path),
-    # short engagements so that timeouts come up too
+    # many attackers so that no game finishes (finished games: the next test), short
+    # engagements so that timeouts come up too
     p = GameParams(phi=phi, num_attackers=10_000, max_engagement_time=5.0, **SMALL)
     n, fast_steps, exact_steps = 800, 0, 0
     for b, weights in ((1, WALL_HUGGING), (1, WEIGHTS), (2, WEIGHTS)):
@@ -523,6 +523,52 @@ def test_fast_path_changes_nothing(phi: float) -> None:
     # intersection of the walls' half-planes, a thin wedge when phi is near pi)
     assert fast_steps > 20
     assert exact_steps > 0.3 * 3 * n  # and the walls / events were visited often
+
+
+def test_fast_path_with_finished_games_changes_nothing() -> None:
+    # Games finish at different steps; until the last does, the others go on, and the
+    # finished ones must neither move nor count steps, on the fast path as on the exact.
+    p = GameParams(num_attackers=3, max_engagement_time=5.0, **SMALL)
+    b, n = 6, 400
+    fast, slow = BatchGame(p, b), BatchGame(p, b)
+    slow.fast_path = False
+    seeds = trial_seeds(11, b)
+    fast.reset(seeds)
+    slow.reset(seeds)
+    calls = 0
+    orig = fast._step_exact
+
+    def counting(*args):
+        nonlocal calls
+        calls += 1
+        return orig(*args)
+
+    fast._step_exact = counting  # type: ignore[method-assign]
+    act = BiasedActions(7, b, p.phi, WEIGHTS)
+    tail_steps = tail_calls = 0
+    for step in range(n):
+        some_done = bool(fast.done.any())
+        before = calls
+        u_d, u_a = act(fast.pos)
+        rf, rs = fast.step(u_d, u_a), slow.step(u_d, u_a)
+        assert fast.pos.tobytes() == slow.pos.tobytes(), f"step {step}"
+        assert rf.event_point.tobytes() == rs.event_point.tobytes()
+        np.testing.assert_array_equal(rf.event, rs.event)
+        np.testing.assert_array_equal(rf.terminated, rs.terminated)
+        np.testing.assert_array_equal(fast.steps, slow.steps)
+        np.testing.assert_array_equal(fast.t_steps, slow.t_steps)
+        assert fast._t_max == slow._t_max == fast.t_steps.max()
+        if some_done and not fast.done.all():
+            tail_steps += 1
+            tail_calls += calls - before
+        if fast.done.all():
+            break
+    for x, y in zip(fast.observe(), slow.observe(), strict=True):
+        assert x.tobytes() == y.tobytes()
+    np.testing.assert_array_equal(fast.counts, slow.counts)
+    # the tail with finished games was played, mostly on the fast path
+    assert tail_steps > 20
+    assert tail_calls < 0.8 * tail_steps
 
 
 def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
