@@ -430,12 +430,20 @@ class BatchGame:
         if m:
             a0 = p0 if full else p0[:, rows]
             a1 = q if full else q[:, rows]
-            # both players slide along the walls (skipped if no move crosses a wall
-            # line); the defender also along the outer arc
-            if inside is None or np.count_nonzero(inside[:, rows]) < 2 * m:
+            # both players slide along the walls; the defender also along the outer arc
+            if inside is None:
                 a1 = slide_in_sector(
                     a0.reshape(2 * m, 2), a1.reshape(2 * m, 2), p.phi, self._apex
                 ).reshape(2, m, 2)
+            else:
+                # only a move that ends outside a wall's half-plane can cross that wall
+                # (the slide is row by row, so the others are left out)
+                out = np.flatnonzero(~(inside if full else inside[:, rows]))
+                if out.size:
+                    # (a gathered a1 need not be contiguous, so its reshape may be a copy)
+                    a0f, a1f = a0.reshape(2 * m, 2), a1.reshape(2 * m, 2)
+                    a1f[out] = slide_in_sector(a0f[out], a1f[out], p.phi, self._apex)
+                    a1 = a1f.reshape(2, m, 2)
             a1[0] = clamp_to_disc(a1[0], self._r_out)
             if full:
                 q = a1
