@@ -303,17 +303,14 @@ class BatchGame:
             raise RuntimeError("BatchGame.step() called before reset()")
         p0 = self.pos
         q = p0 + self._commands(u_d, u_a) * self._speed
+        if self.batch_size == 1 and self._all_live and self._quiet_one(p0, q):
+            return self._quiet_step(q)
         quiet, inside = self._quiet(p0, q)
         # np.count_nonzero is a much cheaper any()/all() than the ndarray methods on the
         # small masks of the hot loop (here and in the agents)
         if self._all_live:
             if np.count_nonzero(quiet) == quiet.size:
-                # no game touches a boundary or can end: the exact step would return q
-                self.pos = q
-                self.steps += 1
-                self.t_steps += 1
-                self._t_max += 1
-                return self._nothing
+                return self._quiet_step(q)
         elif np.count_nonzero(quiet | self.done) == quiet.size:
             # the same with some games finished (the tail of a batched evaluation):
             # those stay where they are and count no steps, as in the exact step
@@ -327,6 +324,49 @@ class BatchGame:
                 self._t_max += 1
             return self._nothing
         return self._step_exact(p0, q, quiet, inside)
+
+    def _quiet_step(self, q: np.ndarray) -> StepResult:
+        """The step when no game touches a boundary or can end: the exact step would
+        return ``q``."""
+        self.pos = q
+        self.steps += 1
+        self.t_steps += 1
+        self._t_max += 1
+        return self._nothing
+
+    def _quiet_one(self, p0: np.ndarray, q: np.ndarray) -> bool:
+        """:meth:`_quiet` for a batch of one, on Python floats: at batch 1 numpy's
+        per-call cost is most of that test (the Gymnasium and PettingZoo envs). The
+        same comparisons on the same float64 values, so the same answer (tested)."""
+        if not self.fast_path or self._t_max + 1 >= self._max_steps:
+            return False
+        xd, yd, xa, ya = q.ravel().tolist()
+        s, c = self._sin_phi, self._cos_phi
+        if self.params.phi <= np.pi / 2:
+            if not (s * xd >= abs(c * yd) and s * xa >= abs(c * ya)):
+                return False
+        else:
+            xd0, yd0, xa0, ya0 = p0.ravel().tolist()
+            for x, y, x0, y0 in ((xd, yd, xd0, yd0), (xa, ya, xa0, ya0)):
+                for side, side0 in (
+                    (s * x - c * y, s * x0 - c * y0),
+                    (s * x + c * y, s * x0 + c * y0),
+                ):
+                    if not (side >= 0.0 or side0 < -1e-9):
+                        return False
+        r_out2 = self._r_out2
+        r2a = xa * xa + ya * ya
+        if xd * xd + yd * yd > r_out2 or r2a > r_out2 or not r2a > self._breach_guard2:
+            return False
+        rx, ry = xa - xd, ya - yd
+        rel2 = rx * rx + ry * ry
+        if rel2 <= self._capture_guard2:
+            xd0, yd0, xa0, ya0 = p0.ravel().tolist()
+            ex, ey = rx - (xa0 - xd0), ry - (ya0 - yd0)
+            reach = self._capture_reach + math.sqrt(ex * ex + ey * ey)
+            if rel2 <= reach * reach:
+                return False
+        return True
 
     def _quiet(self, p0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Games whose move ``p0 -> q`` surely touches no wall, outer arc, target or

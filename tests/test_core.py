@@ -571,6 +571,34 @@ def test_fast_path_with_finished_games_changes_nothing() -> None:
     assert tail_calls < 0.8 * tail_steps
 
 
+@pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
+def test_quiet_test_of_one_game_agrees_with_the_batched_one(phi: float) -> None:
+    # Batch 1 uses a float twin of the quiet test; both must give the same answer,
+    # also on moves that end a rounding error away from each guard.
+    p = GameParams(phi=phi)
+    g = BatchGame(p, 1)
+    g.reset(0)
+    rng = np.random.default_rng(4)
+    answers = []
+    for _ in range(3000):
+        r = rng.choice([p.r0 + 0.03, p.r_out - 0.03, rng.uniform(0, p.r_out)])
+        th = rng.choice([phi - 1e-3, -phi + 1e-3, rng.uniform(-phi, phi)])
+        xd0 = r * np.array([np.cos(th), np.sin(th)])
+        # the attacker anywhere, or within a few capture radii of the defender
+        xa0 = xd0 + rng.normal(0, 0.08, 2) if rng.random() < 0.5 else rng.uniform(-1, 1, 2) * 14
+        p0 = np.array([[xd0], [xa0]])
+        q = p0 + rng.normal(0, p.dt, (2, 1, 2))
+        if rng.random() < 0.1:  # a move that ends exactly on a guard radius
+            q[1, 0] *= p.r_out / np.sqrt(q[1, 0] @ q[1, 0])
+        quiet, _ = g._quiet(p0, q)
+        one = g._quiet_one(p0, q)
+        assert one == bool(quiet[0]), (p0, q)
+        answers.append(one)
+    assert min(sum(answers), len(answers) - sum(answers)) >= 50  # both answers tested
+    g.fast_path = False
+    assert not g._quiet_one(p0, p0)
+
+
 def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
     # The defender follows a fleeing attacker at closing speed (1 - nu) per unit time:
     # the quiet test must skip the exact step while the relative position cannot reach
