@@ -91,12 +91,11 @@ def unit_rows(v: np.ndarray) -> np.ndarray:
 
 
 def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise dot product over the trailing axis of 2 (an explicit sum: numpy's
-    reductions over a length-2 axis are several times slower)."""
-    if a is b:  # a squared norm: one product instead of two, the same bits
-        s = a * a
-        return s[..., 0] + s[..., 1]
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+    """Row-wise dot product ``a0 b0 + a1 b1`` over the trailing axis of 2: one product
+    of the whole arrays, then one sum of its two columns (numpy's reductions over a
+    length-2 axis are several times slower; the same bits as the written-out sum)."""
+    s = a * b
+    return s[..., 0] + s[..., 1]
 
 
 def wall_sides(x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:

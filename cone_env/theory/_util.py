@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from cone_env.geometry import dot2
 from cone_env.params import GameParams
 
 __all__ = [
@@ -73,7 +74,7 @@ def rot(points: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def hypot2(p: np.ndarray) -> np.ndarray:
-    return np.sqrt(p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1])
+    return np.sqrt(dot2(p, p))
 
 
 def check_choice(name: str, value: str, choices: tuple[str, ...]) -> str:

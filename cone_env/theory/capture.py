@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cone_env.geometry import unit
+from cone_env.geometry import dot2, unit
 from cone_env.params import GameParams
 from cone_env.theory._util import (
     GeometryKey,
@@ -112,7 +112,7 @@ def capture_probability(
     capture_prob); points outside R_E raise ``ValueError`` when ``check``."""
     x = as_points("x", x)
     model = p_model(params, engagement, lemma3, nonconvex)
-    r = np.sqrt(x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1])
+    r = np.sqrt(dot2(x, x))
     th = np.abs(np.arctan2(x[..., 1], x[..., 0]))
     if check:
         tol = 1e-7 * params.r_out
