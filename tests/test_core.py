@@ -482,6 +482,19 @@ def test_batched_games_equal_single_games(phi: float) -> None:
         _assert_same_records(rec_b[i], rec_s[0])
 
 
+def count_exact_steps(game: BatchGame) -> list[int]:
+    """Count the calls of ``game``'s exact step from now on (in the returned list)."""
+    calls = [0]
+    exact = game._step_exact
+
+    def counting(*args):
+        calls[0] += 1
+        return exact(*args)
+
+    game._step_exact = counting  # type: ignore[method-assign]
+    return calls
+
+
 @pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
 def test_fast_path_changes_nothing(phi: float) -> None:
     # many attackers so that no game finishes (finished games: the next test), short
@@ -494,15 +507,7 @@ def test_fast_path_changes_nothing(phi: float) -> None:
         seeds = trial_seeds(5, b)
         fast.reset(seeds)
         slow.reset(seeds)
-        calls = 0
-        orig = fast._step_exact
-
-        def counting(*args, orig=orig):
-            nonlocal calls
-            calls += 1
-            return orig(*args)
-
-        fast._step_exact = counting  # type: ignore[method-assign]
+        calls = count_exact_steps(fast)
         act = BiasedActions(31, b, phi, weights)
         for step in range(n):
             u_d, u_a = act(fast.pos)
@@ -517,8 +522,8 @@ def test_fast_path_changes_nothing(phi: float) -> None:
         for x, y in zip(fast.observe(), slow.observe(), strict=True):
             assert x.tobytes() == y.tobytes()
         assert (fast.counts[:, 1:].sum(axis=0) > 0).sum() >= 3
-        fast_steps += n - calls
-        exact_steps += calls
+        fast_steps += n - calls[0]
+        exact_steps += calls[0]
     # the fast path was taken (for phi > pi/2 only near the x-axis: it tests the
     # intersection of the walls' half-planes, a thin wedge when phi is near pi)
     assert fast_steps > 20
@@ -535,20 +540,12 @@ def test_fast_path_with_finished_games_changes_nothing() -> None:
     seeds = trial_seeds(11, b)
     fast.reset(seeds)
     slow.reset(seeds)
-    calls = 0
-    orig = fast._step_exact
-
-    def counting(*args):
-        nonlocal calls
-        calls += 1
-        return orig(*args)
-
-    fast._step_exact = counting  # type: ignore[method-assign]
+    calls = count_exact_steps(fast)
     act = BiasedActions(7, b, p.phi, WEIGHTS)
     tail_steps = tail_calls = 0
     for step in range(n):
         some_done = bool(fast.done.any())
-        before = calls
+        before = calls[0]
         u_d, u_a = act(fast.pos)
         rf, rs = fast.step(u_d, u_a), slow.step(u_d, u_a)
         assert fast.pos.tobytes() == slow.pos.tobytes(), f"step {step}"
@@ -560,7 +557,7 @@ def test_fast_path_with_finished_games_changes_nothing() -> None:
         assert fast._t_max == slow._t_max == fast.t_steps.max()
         if some_done and not fast.done.all():
             tail_steps += 1
-            tail_calls += calls - before
+            tail_calls += calls[0] - before
         if fast.done.all():
             break
     for x, y in zip(fast.observe(), slow.observe(), strict=True):
@@ -610,15 +607,7 @@ def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
         g.reset(0)
         g.pos[0, 0] = (8.0, 0.0)
         g.pos[1, 0] = (8.3, 0.0)
-    calls = 0
-    orig = fast._step_exact
-
-    def counting(*args):
-        nonlocal calls
-        calls += 1
-        return orig(*args)
-
-    fast._step_exact = counting  # type: ignore[method-assign]
+    calls = count_exact_steps(fast)
     u_d, u_a = np.array([[1.0, 0.0]]), np.array([[1.0, 0.0]])
     steps = 0
     while True:
@@ -631,10 +620,10 @@ def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
             break
         # the coarse guard (capture_radius + (1 + nu) dt = 0.1425) alone would go exact here
         if dist > p.capture_radius + 2 * (1 - p.nu) * p.dt:
-            assert calls == 0, f"exact step taken at distance {dist}"
+            assert calls[0] == 0, f"exact step taken at distance {dist}"
     assert rf.event[0] == rs.event[0] == Event.CAPTURE
     assert steps > 30  # the chase closes at 0.0075 a step from 0.3
-    assert calls <= 3
+    assert calls[0] <= 3
 
 
 def test_a_step_without_events_returns_the_shared_read_only_result() -> None:
