@@ -482,6 +482,17 @@ def test_batched_games_equal_single_games(phi: float) -> None:
         _assert_same_records(rec_b[i], rec_s[0])
 
 
+def fast_and_exact_twins(p: GameParams, b: int, seed: int) -> tuple[BatchGame, BatchGame, list]:
+    """Two batches reset alike, the second without the fast path, and the count of the
+    first's exact steps."""
+    fast, slow = BatchGame(p, b), BatchGame(p, b)
+    slow.fast_path = False
+    seeds = trial_seeds(seed, b)
+    fast.reset(seeds)
+    slow.reset(seeds)
+    return fast, slow, count_exact_steps(fast)
+
+
 def count_exact_steps(game: BatchGame) -> list[int]:
     """Count the calls of ``game``'s exact step from now on (in the returned list)."""
     calls = [0]
@@ -502,12 +513,7 @@ def test_fast_path_changes_nothing(phi: float) -> None:
     p = GameParams(phi=phi, num_attackers=10_000, max_engagement_time=5.0, **SMALL)
     n, fast_steps, exact_steps = 800, 0, 0
     for b, weights in ((1, WALL_HUGGING), (1, WEIGHTS), (2, WEIGHTS)):
-        fast, slow = BatchGame(p, b), BatchGame(p, b)
-        slow.fast_path = False
-        seeds = trial_seeds(5, b)
-        fast.reset(seeds)
-        slow.reset(seeds)
-        calls = count_exact_steps(fast)
+        fast, slow, calls = fast_and_exact_twins(p, b, 5)
         act = BiasedActions(31, b, phi, weights)
         for step in range(n):
             u_d, u_a = act(fast.pos)
@@ -535,12 +541,7 @@ def test_fast_path_with_finished_games_changes_nothing() -> None:
     # finished ones must neither move nor count steps, on the fast path as on the exact.
     p = GameParams(num_attackers=3, max_engagement_time=5.0, **SMALL)
     b, n = 6, 400
-    fast, slow = BatchGame(p, b), BatchGame(p, b)
-    slow.fast_path = False
-    seeds = trial_seeds(11, b)
-    fast.reset(seeds)
-    slow.reset(seeds)
-    calls = count_exact_steps(fast)
+    fast, slow, calls = fast_and_exact_twins(p, b, 11)
     act = BiasedActions(7, b, p.phi, WEIGHTS)
     tail_steps = tail_calls = 0
     for step in range(n):
