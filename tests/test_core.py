@@ -482,7 +482,9 @@ def test_batched_games_equal_single_games(phi: float) -> None:
         _assert_same_records(rec_b[i], rec_s[0])
 
 
-def fast_and_exact_twins(p: GameParams, b: int, seed: int) -> tuple[BatchGame, BatchGame, list]:
+def fast_and_exact_twins(
+    p: GameParams, b: int, seed: int
+) -> tuple[BatchGame, BatchGame, list[int]]:
     """Two batches reset alike, the second without the fast path, and the count of the
     first's exact steps."""
     fast, slow = BatchGame(p, b), BatchGame(p, b)
