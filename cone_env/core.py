@@ -371,9 +371,8 @@ class BatchGame:
     def _quiet(self, p0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Games whose move ``p0 -> q`` surely touches no wall, outer arc, target or
         other player, and does not time out: for them the exact step returns ``q``.
-        Also ``(2, B)``: which players' moves surely cross no wall (they end on the
-        sector's side of both wall lines; ``None`` when not computed), so the exact
-        step slides only the others.
+        Also ``(2, B)``: which players' moves surely cross no wall (``None`` when not
+        computed), so the exact step slides only the others.
 
         Conservative guards: a segment can enter the target only if it ends within
         one step's length of it, and the capture disc only if the relative position
