@@ -50,11 +50,16 @@ def _timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
 
 
 # ---------------------------------------------------------------- environments
-def bench_envs(quick: bool) -> list[Row]:
-    rows = []
-    n_joint = 20_000 if quick else 100_000
-    rng = np.random.default_rng(0)
-    acts = rng.uniform(-1, 1, (n_joint + 1, 2, 2)).astype(np.float32)
+def _env_actions(n_joint: int) -> np.ndarray:
+    """Pre-sampled random actions, ``(n_joint + 1, 2 agents, 2)`` float32."""
+    return np.random.default_rng(0).uniform(-1, 1, (n_joint + 1, 2, 2)).astype(np.float32)
+
+
+def aec_rate(n_joint: int) -> tuple[float, float, int]:
+    """(wall s, CPU s, joint steps) of ``cone_env.env()`` (default wrappers) under
+    pre-sampled random actions, finished episodes reset (also used by
+    scripts/bench_versus.py)."""
+    acts = _env_actions(n_joint)
 
     def aec() -> int:
         env = cone_env.env()
@@ -68,7 +73,14 @@ def bench_envs(quick: bool) -> list[Row]:
                 env.reset()
         return i // 2
 
-    wall, cpu, steps = _timed(aec)
+    return _timed(aec)
+
+
+def bench_envs(quick: bool) -> list[Row]:
+    rows = []
+    n_joint = 20_000 if quick else 100_000
+    acts = _env_actions(n_joint)
+    wall, cpu, steps = aec_rate(n_joint)
     rows.append(
         _row(
             "AEC env cone_env.env(), joint steps/s",

@@ -1,13 +1,15 @@
 """Speed of this tree against another checkout of cone-env, measured in one run.
 
     git worktree add /tmp/old <commit>
-    python scripts/bench_versus.py /tmp/old [--rounds 2] [--quick]
+    python scripts/bench_versus.py /tmp/old [--rounds 2] [--workers 1] [--only ...] [--quick]
 
-Each round measures the evaluator (analytic vs analytic, 100 trials x 200 arrivals) and
-the batched core (batch 1, 64, 1024, 16384 under the random actions of
-``scripts/bench.py``, 10^6 env-steps each) once with each tree, alternating, each figure
-in a fresh process that imports ``cone_env`` from that tree. The machine's speed drifts,
-so only ratios measured side by side like this compare two versions fairly.
+Each round measures the evaluator (analytic vs analytic, 100 trials x 200 arrivals, in
+``--workers`` processes), the AEC env (10^5 joint steps) and the batched core (batch 1,
+64, 1024, 16384, 10^6 env-steps each), all under the random actions of
+``scripts/bench.py``, once with each tree (the order alternating between rounds), each
+figure in a fresh process that imports ``cone_env`` from that tree. The machine's speed
+drifts, so only ratios measured side by side like this compare two versions fairly;
+with this VM's noise, take the median of several rounds.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -26,14 +29,19 @@ TREE = HERE.parent
 WORKER = """
 import json, sys, time
 from cone_env.params import GameParams
-what, quick = sys.argv[1], sys.argv[2] == "1"
+what, quick, workers = sys.argv[1], sys.argv[2] == "1", int(sys.argv[3])
 if what == "evaluator":
     from cone_env.evaluate import evaluate
     n = 20 if quick else 200
     evaluate("analytic", "analytic", trials=2, attackers=2)  # build the theory tables
     t0 = time.perf_counter()
-    res = evaluate("analytic", "analytic", trials=100, attackers=n, seed=0)
+    kw = {"workers": workers} if workers > 1 else {}  # (versions before workers= too)
+    res = evaluate("analytic", "analytic", trials=100, attackers=n, seed=0, **kw)
     out = {"value": time.perf_counter() - t0, "capture_pct": res.summary()[0]}
+elif what == "aec":
+    import bench
+    wall, _, steps = bench.aec_rate(20_000 if quick else 100_000)
+    out = {"value": steps / wall}
 else:
     import bench
     wall, _, steps = bench.core_rate(GameParams(), int(what), 3e5 if quick else 1e6)
@@ -42,10 +50,13 @@ print(json.dumps(out))
 """
 
 
-def measure(tree: Path, what: str, quick: bool) -> dict:
+ITEMS = ("evaluator", "aec", "1", "64", "1024", "16384")
+
+
+def measure(tree: Path, what: str, quick: bool, workers: int = 1) -> dict:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree), str(HERE)]))
     out = subprocess.run(
-        [sys.executable, "-c", WORKER, what, "1" if quick else "0"],
+        [sys.executable, "-c", WORKER, what, "1" if quick else "0", str(workers)],
         env=env,
         check=True,
         capture_output=True,
@@ -61,25 +72,33 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("other", type=Path, help="another checkout of cone-env (e.g. a git worktree)")
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=1, help="evaluator processes (default 1)")
+    ap.add_argument("--only", nargs="+", choices=ITEMS, help="measure only these figures")
     ap.add_argument("--quick", action="store_true", help="smaller runs (a smoke test)")
     args = ap.parse_args(argv)
     if not (args.other / "cone_env" / "__init__.py").is_file():
         raise SystemExit(f"error: {args.other} is not a checkout of cone-env")
-    trees = {"other": args.other.resolve(), "this": TREE}
-    items = ["evaluator", "1", "64", "1024", "16384"]
-    for what in items:
+    if args.rounds < 1 or args.workers < 1:
+        raise SystemExit("error: --rounds and --workers must be >= 1")
+    trees = [("other", args.other.resolve()), ("this", TREE)]
+    for what in args.only or ITEMS:
         runs: dict[str, list[float]] = {"other": [], "this": []}
-        for _ in range(args.rounds):
-            for name, tree in trees.items():
-                runs[name].append(measure(tree, what, args.quick)["value"])
-        label = "evaluator 100 x 200, s" if what == "evaluator" else f"core batch {what}, steps/s"
+        for r in range(args.rounds):
+            for name, tree in trees if r % 2 == 0 else trees[::-1]:
+                runs[name].append(measure(tree, what, args.quick, args.workers)["value"])
+        if what == "evaluator":
+            label = f"evaluator 100 x 200, {args.workers} proc, s"
+        else:
+            label = "AEC env, joint steps/s" if what == "aec" else f"core batch {what}, steps/s"
         o, t = runs["other"], runs["this"]
         # time: other / this; rate: this / other (both > 1 when this tree is faster)
         ratios = [a / b if what == "evaluator" else b / a for a, b in zip(o, t, strict=True)]
         print(
-            f"{label:<28} other {' / '.join(f'{v:.4g}' for v in o):<22} "
+            f"{label:<30} other {' / '.join(f'{v:.4g}' for v in o):<22} "
             f"this {' / '.join(f'{v:.4g}' for v in t):<22} "
-            f"speed-up {' / '.join(f'{r:.2f}' for r in ratios)}",
+            f"speed-up {' / '.join(f'{r:.2f}' for r in ratios)} "
+            f"(medians {statistics.median(o):.4g} / {statistics.median(t):.4g}: "
+            f"{statistics.median(ratios):.2f})",
             flush=True,
         )
     return 0
