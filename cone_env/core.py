@@ -478,8 +478,9 @@ class BatchGame:
             else:
                 # only a move that ends outside a wall's half-plane can cross that wall
                 # (the slide is row by row, so the others are left out)
-                out = np.flatnonzero(~(inside if full else inside[:, rows]))
-                if out.size:
+                ins = inside if full else inside[:, rows]
+                if np.count_nonzero(ins) < 2 * m:
+                    out = np.flatnonzero(~ins)
                     # (a gathered a1 need not be contiguous, so its reshape may be a copy)
                     a0f, a1f = a0.reshape(2 * m, 2), a1.reshape(2 * m, 2)
                     a1f[out] = slide_in_sector(a0f[out], a1f[out], p.phi, self._apex)
