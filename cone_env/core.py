@@ -314,24 +314,19 @@ class BatchGame:
         elif np.count_nonzero(quiet | self.done) == quiet.size:
             # the same with some games finished (the tail of a batched evaluation):
             # those stay where they are and count no steps, as in the exact step
-            done = self.done
-            q[:, done] = p0[:, done]
-            live = ~done
-            self.pos = q
-            self.steps += live
-            self.t_steps += live
-            if np.count_nonzero(live):
-                self._t_max += 1
-            return self._nothing
+            q[:, self.done] = p0[:, self.done]
+            return self._quiet_step(q, ~self.done)
         return self._step_exact(p0, q, quiet, inside)
 
-    def _quiet_step(self, q: np.ndarray) -> StepResult:
+    def _quiet_step(self, q: np.ndarray, live: np.ndarray | int = 1) -> StepResult:
         """The step when no game touches a boundary or can end: the exact step would
-        return ``q``."""
+        return ``q``. ``live``: the unfinished games (1: all), the only ones that count
+        the step."""
         self.pos = q
-        self.steps += 1
-        self.t_steps += 1
-        self._t_max += 1
+        self.steps += live
+        self.t_steps += live
+        if isinstance(live, int) or np.count_nonzero(live):
+            self._t_max += 1
         return self._nothing
 
     def _quiet_one(self, p0: np.ndarray, q: np.ndarray) -> bool:
