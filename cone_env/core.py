@@ -31,6 +31,7 @@ from cone_env.geometry import (
     _crossing,
     clamp_to_disc,
     dot2,
+    put_rows,
     slide_in_sector,
     wall_sides,
 )
@@ -283,12 +284,13 @@ class BatchGame:
 
     def _spawn(self, idx: np.ndarray) -> None:
         """Place the next attacker of each game in ``idx`` on the outer arc."""
-        th = self.arrivals[idx, self.engagement[idx]]
-        self.theta_a0[idx] = th
-        self.pos[1, idx, 0] = self._r_out * np.cos(th)
-        self.pos[1, idx, 1] = self._r_out * np.sin(th)
-        self.t_steps[idx] = 0
         n = self.params.num_attackers
+        # (1-D fancy indexing, flat or by column: the fast kind)
+        th = self.arrivals.reshape(-1)[idx * n + self.engagement[idx]]
+        self.theta_a0[idx] = th
+        self.pos[1, :, 0][idx] = self._r_out * np.cos(th)
+        self.pos[1, :, 1][idx] = self._r_out * np.sin(th)
+        self.t_steps[idx] = 0
         self._remaining[idx] = (n - self.engagement[idx]) / n
 
     # ------------------------------------------------------------------- step
@@ -373,9 +375,8 @@ class BatchGame:
         one step's length of it, and the capture disc only if the relative position
         ends within its own move's length of it.
         """
-        b = self.batch_size
-        if not self.fast_path or self._t_max + 1 >= self._max_steps:
-            return np.zeros(b, dtype=bool), None
+        if not self.fast_path:
+            return np.zeros(self.batch_size, dtype=bool), None
         phi = self.params.phi
         # (elementwise over the two players rather than axis reductions: cheaper at
         # small batch sizes)
@@ -400,6 +401,10 @@ class BatchGame:
             reach = self._capture_reach + np.sqrt(dot2(e, e))
             near &= rel2 <= reach * reach
         quiet &= ~near
+        if self._t_max + 1 >= self._max_steps:
+            # only the games whose engagement times out in this step need the exact
+            # step (under random actions some game of a large batch often does)
+            quiet &= self.t_steps + 1 < self._max_steps
         return quiet, inside
 
     def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:
@@ -434,8 +439,11 @@ class BatchGame:
             if n2.max() <= _UNIT2:
                 return u
             # the arithmetic of _scale_to_unit: rows of norm > 1 divided by their norm,
-            # the others by 1 (exactly themselves), without picking rows
-            u /= np.where(n2 > _UNIT2, np.sqrt(n2), 1.0)[..., None]
+            # the others by 1 (exactly themselves), without picking rows (and column
+            # by column: a broadcast along the trailing axis of 2 is slow)
+            norm = np.where(n2 > _UNIT2, np.sqrt(n2), 1.0)
+            u[..., 0] /= norm
+            u[..., 1] /= norm
             return u
         u[0] = validate_actions(u[0], b, "defender")
         u[1] = validate_actions(u[1], b, "attacker")
@@ -450,11 +458,11 @@ class BatchGame:
         b = self.batch_size
         if self._all_live:
             live: np.ndarray | int = 1
-            rows = np.flatnonzero(~quiet)
+            rows = (~quiet).nonzero()[0]
         else:
             live = ~self.done
             q[:, ~live] = p0[:, ~live]
-            rows = np.flatnonzero(~quiet & live)
+            rows = (~quiet & live).nonzero()[0]
         m = len(rows)
         hit_rows = rows[:0]
         # when most games are not quiet, step them all rather than gather and scatter
@@ -463,8 +471,10 @@ class BatchGame:
         if full:
             rows, m = self._all_rows, b
         if m:
-            a0 = p0 if full else p0[:, rows]
-            a1 = q if full else q[:, rows]
+            # (take and put_rows: numpy's fancy indexing of 2-D rows is several times
+            # slower)
+            a0 = p0 if full else p0.take(rows, 1)
+            a1 = q if full else q.take(rows, 1)
             # both players slide along the walls; the defender also along the outer arc
             if inside is None:
                 a1 = slide_in_sector(
@@ -473,18 +483,20 @@ class BatchGame:
             else:
                 # only a move that ends outside a wall's half-plane can cross that wall
                 # (the slide is row by row, so the others are left out)
-                ins = inside if full else inside[:, rows]
+                ins = inside if full else inside.take(rows, 1)
                 if np.count_nonzero(ins) < 2 * m:
-                    out = np.flatnonzero(~ins)
-                    # (a gathered a1 need not be contiguous, so its reshape may be a copy)
+                    out = (~ins).ravel().nonzero()[0]
+                    # (were a1 not contiguous, its reshape would be a copy)
                     a0f, a1f = a0.reshape(2 * m, 2), a1.reshape(2 * m, 2)
-                    a1f[out] = slide_in_sector(a0f[out], a1f[out], p.phi, self._apex)
+                    slid = slide_in_sector(a0f.take(out, 0), a1f.take(out, 0), p.phi, self._apex)
+                    put_rows(a1f, out, slid)
                     a1 = a1f.reshape(2, m, 2)
             a1[0] = clamp_to_disc(a1[0], self._r_out)
             if full:
                 q = a1
             else:
-                q[:, rows] = a1
+                put_rows(q[0], rows, a1[0])
+                put_rows(q[1], rows, a1[1])
             xd0, xa0, xd1, xa1 = a0[0], a0[1], a1[0], a1[1]
             # Swept events on the motion segments, solved together: capture (relative
             # position enters the capture disc), breach (attacker enters the target
@@ -505,7 +517,7 @@ class BatchGame:
                 # a timeout ends an engagement only if nothing else did
                 hit |= self.t_steps[rows] + 1 >= self._max_steps
             if np.count_nonzero(hit):
-                h = np.flatnonzero(hit)
+                h = hit.nonzero()[0]
                 hit_rows = rows[h]
                 cap, lam_c, lam1 = cap[h], lam_c[h], lam1[h]
                 ev = np.where(
@@ -518,7 +530,8 @@ class BatchGame:
                     ),
                 )
                 lam_ev = np.where(cap, lam_c, lam1)[:, None]
-                point = xa0[h] + lam_ev * (xa1[h] - xa0[h])
+                xa0h = xa0.take(h, 0)
+                point = xa0h + lam_ev * (xa1.take(h, 0) - xa0h)
         self.pos = q
         self.steps += live
         self.t_steps += live
@@ -531,9 +544,10 @@ class BatchGame:
         event_point = np.zeros((b, 2))
         terminated = np.zeros(b, dtype=bool)
         event[hit_rows] = ev
-        event_point[hit_rows] = point
+        put_rows(event_point, hit_rows, point)
         idx = hit_rows
-        self.counts[idx, ev] += 1
+        # (flat indices: 1-D fancy indexing is the fast kind; the rows do not repeat)
+        self.counts.reshape(-1)[idx * 5 + ev] += 1
         self.engagement[idx] += 1
         fin = self.engagement[idx] >= p.num_attackers
         go = idx[~fin]

@@ -23,6 +23,7 @@ __all__ = [
     "in_sector",
     "in_target",
     "project_to_environment",
+    "put_rows",
     "segment_circle_crossing",
     "slide_in_sector",
     "unit",
@@ -98,6 +99,24 @@ def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return s[..., 0] + s[..., 1]
 
 
+def put_rows(dst: np.ndarray, rows: np.ndarray, src: np.ndarray) -> None:
+    """``dst[rows] = src`` for float64 points ``dst`` (N, 2) and ``src`` (len(rows), 2).
+
+    Through complex views, one item per point: numpy scatters into a 1-D array
+    several times faster than into rows of a 2-D one (a copy, so the same bits).
+    The gather's counterpart is ``src.take(rows, 0)``, which is fast already.
+    """
+    if (
+        dst.ndim == src.ndim == 2
+        and dst.dtype == src.dtype == np.float64
+        and dst.flags.c_contiguous
+        and src.flags.c_contiguous
+    ):
+        dst.view(np.complex128)[:, 0][rows] = src.view(np.complex128)[:, 0]
+    else:
+        dst[rows] = src
+
+
 def wall_sides(x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
     """Signed distances ``n_k . x`` of points to the lines of the walls at ``+phi``
     and ``-phi`` (>= 0 on the sector's side)."""
@@ -148,26 +167,35 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     sp, sq = _wall_sides_rows(p, phi), _wall_sides_rows(q, phi)
     # a start that slid onto a wall may sit a rounding error outside it
     c = (sp >= -_ON_WALL) & (sq < 0.0)
-    cross = c[:, 0] | c[:, 1]
+    cross = c[0] | c[1]
     if not np.count_nonzero(cross):
         return q
-    rows = np.flatnonzero(cross)
+    # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
+    rows = cross.nonzero()[0]
     q = q.copy()
-    q[rows] = _slide_rows(p[rows], q[rows], sp[rows], sq[rows], phi, apex)
+    slid = _slide_rows(
+        p.take(rows, 0), q.take(rows, 0), sp.take(rows, 1), sq.take(rows, 1), phi, apex
+    )
+    put_rows(q, rows, slid)
     return q
 
 
+# The helpers below keep the wall axis first, ``(2, B)``: an operation between a
+# row's column and a per-wall constant then runs along the batch. Along a trailing
+# axis of 2, numpy's broadcasting loops cost several times more.
+
+
 def _wall_sides_rows(x: np.ndarray, phi: float) -> np.ndarray:
-    """:func:`wall_sides` of ``x`` (B, 2) as one ``(B, 2)`` array (the same bits)."""
+    """:func:`wall_sides` of ``x`` (B, 2) as one ``(2, B)`` array (the same bits)."""
     _, n = wall_frames(phi)
-    return x[:, 0:1] * n[:, 0] + x[:, 1:2] * n[:, 1]
+    return n[:, 0:1] * x[:, 0] + n[:, 1:2] * x[:, 1]
 
 
 def _slide_rows(
     p: np.ndarray, q: np.ndarray, sp: np.ndarray, sq: np.ndarray, phi: float, apex: float
 ) -> np.ndarray:
     """:func:`slide_in_sector` for rows whose move crosses a wall line (``sp``, ``sq``:
-    their wall sides).
+    their ``(2, B)`` wall sides). Overwrites and returns ``q``.
 
     Elementwise arithmetic only (no BLAS products), so a row's result does not
     depend on how many rows are processed with it.
@@ -179,36 +207,44 @@ def _slide_rows(
     lam = np.maximum(sp, 0.0) / np.where(crossing, sp - sq, 1.0)
     lam = np.where(crossing, lam, np.inf)
     lam_c = np.minimum(lam, 1.0)
-    d = q - p
-    hit_x = p[:, 0:1] + lam_c * d[:, 0:1]
-    hit_y = p[:, 1:2] + lam_c * d[:, 1:2]
-    s_hit = hit_x * w[:, 0] + hit_y * w[:, 1]  # coordinate along each wall ray
+    px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
+    hit_x = px + lam_c * (qx - px)
+    hit_y = py + lam_c * (qy - py)
+    s_hit = w[:, 0:1] * hit_x + w[:, 1:2] * hit_y  # coordinate along each wall ray
     # only the rays, not their extensions; a crossing at the apex itself blocks
     # nothing unless the move ends outside, which the projection below handles
     lam = np.where(s_hit > apex, lam, np.inf)
     # the wall crossed first (the first on a tie)
-    k = (lam[:, 1] < lam[:, 0]).astype(np.intp)
-    wall = np.minimum(lam[:, 0], lam[:, 1]) < np.inf
+    k = (lam[1] < lam[0]).astype(np.intp)
+    wall = np.minimum(lam[0], lam[1]) < np.inf
     if np.count_nonzero(wall):
         # (on every row and kept where a wall is hit: cheaper than picking the rows)
-        wk = w[k]
-        s = np.maximum(dot2(q, wk), 0.0)
-        q = np.where(wall[:, None], s[:, None] * wk, q)
+        wx, wy = w[:, 0].take(k), w[:, 1].take(k)
+        s = np.maximum(qx * wx + qy * wy, 0.0)
+        np.copyto(qx, s * wx, where=wall)
+        np.copyto(qy, s * wy, where=wall)
     outside = ~in_sector(q, phi, tol=0.0)
     if np.count_nonzero(outside):
-        q[outside] = _project_to_sector(q[outside], phi)
+        o = outside.nonzero()[0]
+        put_rows(q, o, _project_to_sector(q.take(o, 0), phi))
     return q
 
 
 def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
     """Nearest point of the wall rays (the sector's boundary) to points outside it."""
     w, _ = wall_frames(phi)
-    s = np.maximum(x[:, 0:1] * w[:, 0] + x[:, 1:2] * w[:, 1], 0.0)  # (B, 2)
-    cand = s[..., None] * w  # (B, 2, 2)
-    diff = cand - x[:, None, :]
-    d2 = dot2(diff, diff)
+    x0, x1 = x[:, 0], x[:, 1]
+    wx, wy = w[:, 0:1], w[:, 1:2]
+    s = np.maximum(x0 * wx + x1 * wy, 0.0)  # (2, B): the coordinate along each ray
+    cx, cy = s * wx, s * wy  # the nearest point of each ray
+    dx, dy = cx - x0, cy - x1
+    d2 = dx * dx + dy * dy
     # the nearer ray, the first on a tie (argmin's choice, without its overhead)
-    return np.where((d2[:, 1] < d2[:, 0])[:, None], cand[:, 1], cand[:, 0])
+    k = d2[1] < d2[0]
+    out = np.empty_like(x)
+    out[:, 0] = np.where(k, cx[1], cx[0])
+    out[:, 1] = np.where(k, cy[1], cy[0])
+    return out
 
 
 def project_to_environment(p: np.ndarray, q: np.ndarray, params: GameParams) -> np.ndarray:
@@ -226,7 +262,8 @@ def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:
     if not np.count_nonzero(far):
         return q
     q = q.copy()
-    q[far] *= (radius / np.sqrt(r2[far]))[:, None]
+    rows = far.nonzero()[0]
+    put_rows(q, rows, q.take(rows, 0) * (radius / np.sqrt(r2.take(rows)))[:, None])
     return q
 
 
