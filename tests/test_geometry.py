@@ -15,6 +15,7 @@ from cone_env.geometry import (
     in_sector,
     in_target,
     project_to_environment,
+    put_rows,
     segment_circle_crossing,
     slide_in_sector,
     unit,
@@ -417,3 +418,30 @@ def test_moves_from_the_apex_into_the_sector_are_free(phi: float) -> None:
     q = 0.05 * np.stack((np.cos(angles), np.sin(angles)), axis=1)
     out = slide_in_sector(np.zeros_like(q), q, phi)
     np.testing.assert_array_equal(out, q)
+
+
+def test_put_rows_writes_what_fancy_assignment_writes() -> None:
+    # the hot loop scatters points through complex views; every other layout (a
+    # strided view, float32, a broadcast source) must fall back to plain indexing
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(40, 2))
+    rows = np.array([0, 3, 7, 39])
+    src = rng.normal(size=(4, 2))
+    cases = {
+        "contiguous": (base.copy(), src),
+        "strided destination": (np.repeat(base, 2, axis=0)[::2], src),
+        "strided source": (base.copy(), np.repeat(src, 2, axis=0)[::2]),
+        "float32 destination": (base.astype(np.float32), src),
+        "float32 source": (base.copy(), src.astype(np.float32)),
+        "broadcast source": (base.copy(), src[0]),
+    }
+    for name, (dst, s) in cases.items():
+        want = dst.copy()
+        want[rows] = s
+        put_rows(dst, rows, s)
+        np.testing.assert_array_equal(dst, want, err_msg=name)
+    # a view writes through to its base, as indexing does
+    pos = np.zeros((2, 40, 2))
+    put_rows(pos[1], rows, src)
+    np.testing.assert_array_equal(pos[1, rows], src)
+    assert not pos[0].any()
