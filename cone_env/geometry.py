@@ -86,6 +86,20 @@ def wall_frames(phi: float) -> tuple[np.ndarray, np.ndarray]:
     return w, n
 
 
+@functools.lru_cache(maxsize=64)
+def _wall_columns(
+    phi: float,
+) -> tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(cos phi, sin phi)`` and the columns of :func:`wall_frames`' ``w`` and ``n`` as
+    ``(2, 1)`` arrays, for the wall-major helpers below (the same values, cached:
+    numpy's cos and slicing cost more than the hot loop's arithmetic)."""
+    w, n = wall_frames(phi)
+    cols = [np.ascontiguousarray(a[:, j : j + 1]) for a in (w, n) for j in (0, 1)]
+    for a in cols:
+        a.flags.writeable = False
+    return (float(w[0, 0]), float(w[0, 1])), *cols
+
+
 def unit_rows(v: np.ndarray) -> np.ndarray:
     """Rows of ``v`` (..., 2) scaled to unit length; zero rows stay zero."""
     return v / np.maximum(np.sqrt(dot2(v, v)), 1e-300)[..., None]
@@ -120,7 +134,7 @@ def put_rows(dst: np.ndarray, rows: np.ndarray, src: np.ndarray) -> None:
 def wall_sides(x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
     """Signed distances ``n_k . x`` of points to the lines of the walls at ``+phi``
     and ``-phi`` (>= 0 on the sector's side)."""
-    c, s = np.cos(phi), np.sin(phi)
+    c, s = _wall_columns(phi)[0]
     return s * x[..., 0] - c * x[..., 1], s * x[..., 0] + c * x[..., 1]
 
 
@@ -187,8 +201,8 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
 
 def _wall_sides_rows(x: np.ndarray, phi: float) -> np.ndarray:
     """:func:`wall_sides` of ``x`` (B, 2) as one ``(2, B)`` array (the same bits)."""
-    _, n = wall_frames(phi)
-    return n[:, 0:1] * x[:, 0] + n[:, 1:2] * x[:, 1]
+    _, _, _, nx, ny = _wall_columns(phi)
+    return nx * x[:, 0] + ny * x[:, 1]
 
 
 def _slide_rows(
@@ -200,7 +214,7 @@ def _slide_rows(
     Elementwise arithmetic only (no BLAS products), so a row's result does not
     depend on how many rows are processed with it.
     """
-    w, _ = wall_frames(phi)
+    _, wx, wy, _, _ = _wall_columns(phi)
     # the move goes from the inner side (or on the line) to strictly beyond it
     crossing = (sp >= -_ON_WALL) & (sq < np.minimum(sp, 0.0))
     # (where not crossing, sp - sq may be 0: divide by 1 there, the value is unused)
@@ -210,7 +224,7 @@ def _slide_rows(
     px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
     hit_x = px + lam_c * (qx - px)
     hit_y = py + lam_c * (qy - py)
-    s_hit = w[:, 0:1] * hit_x + w[:, 1:2] * hit_y  # coordinate along each wall ray
+    s_hit = wx * hit_x + wy * hit_y  # coordinate along each wall ray
     # only the rays, not their extensions; a crossing at the apex itself blocks
     # nothing unless the move ends outside, which the projection below handles
     lam = np.where(s_hit > apex, lam, np.inf)
@@ -219,10 +233,10 @@ def _slide_rows(
     wall = np.minimum(lam[0], lam[1]) < np.inf
     if np.count_nonzero(wall):
         # (on every row and kept where a wall is hit: cheaper than picking the rows)
-        wx, wy = w[:, 0].take(k), w[:, 1].take(k)
-        s = np.maximum(qx * wx + qy * wy, 0.0)
-        np.copyto(qx, s * wx, where=wall)
-        np.copyto(qy, s * wy, where=wall)
+        wkx, wky = wx.take(k), wy.take(k)
+        s = np.maximum(qx * wkx + qy * wky, 0.0)
+        np.copyto(qx, s * wkx, where=wall)
+        np.copyto(qy, s * wky, where=wall)
     outside = ~in_sector(q, phi, tol=0.0)
     if np.count_nonzero(outside):
         o = outside.nonzero()[0]
@@ -232,9 +246,8 @@ def _slide_rows(
 
 def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
     """Nearest point of the wall rays (the sector's boundary) to points outside it."""
-    w, _ = wall_frames(phi)
+    _, wx, wy, _, _ = _wall_columns(phi)
     x0, x1 = x[:, 0], x[:, 1]
-    wx, wy = w[:, 0:1], w[:, 1:2]
     s = np.maximum(x0 * wx + x1 * wy, 0.0)  # (2, B): the coordinate along each ray
     cx, cy = s * wx, s * wy  # the nearest point of each ray
     dx, dy = cx - x0, cy - x1
