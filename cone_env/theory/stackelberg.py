@@ -35,7 +35,7 @@ TIE_TOL = 1e-9
 table's interpolation error on the plateau where min P over the AC is exactly constant."""
 
 
-_SIGNS = np.array([1.0, -1.0])
+_SIGNS = np.array([[1.0], [-1.0]])  # (2, 1): the sign axis of the (B, 2, n) arrays
 _SIGNS.flags.writeable = False
 
 
@@ -215,7 +215,7 @@ def stackelberg_simplified(
     table = capture_table(params, engagement, lemma3, nonconvex)
     tol = length_tol(params)
     # Work in the attacker's frame (entry direction along +x), where the candidates are
-    # fixed points; arrays are (B, n) per sign of theta, the sign axis last.
+    # fixed points; arrays are (B, 2, n): the sign of theta, then the candidate.
     cos_a, sin_a = np.cos(ta), np.sin(ta)
     xr = (cos_a * xd[:, 0] + sin_a * xd[:, 1])[:, None]
     yr = (cos_a * xd[:, 1] - sin_a * xd[:, 0])[:, None]
@@ -223,37 +223,38 @@ def stackelberg_simplified(
     side = np.where(th_d - ta >= 0.0, 1.0, -1.0)  # sign index 0: the defender's side
     start_ok = np.hypot(xr[:, 0] - params.r_out, yr[:, 0]) >= params.rho_a - tol
     step = table.psi[1] - table.psi[0]
-    # (B, n, 2) arrays, the sign of theta last (index 0: the defender's side); values
-    # that do not depend on the sign stay (B, n, 1) and broadcast
+    # (B, 2, n) arrays (sign index 0: the defender's side); values that do not depend
+    # on the sign stay (B, 1, n) and broadcast. The candidates run along the last axis:
+    # numpy's broadcasting is slow along a short trailing one.
     sg = side[:, None, None] * _SIGNS  # [side, -side] (np.stack is slow on tiny arrays)
     ta3 = ta[:, None, None]
     xr3, yr3 = xr[:, :, None], yr[:, :, None]
-    tau, phi_eng = cand.tau[:, None], cand.phi_eng[:, None]
-    ddx = cand.ex[:, None] - xr3
-    ddy = sg * cand.ey[:, None] - yr3
+    tau, phi_eng = cand.tau, cand.phi_eng
+    ddx = cand.ex - xr3
+    ddy = sg * cand.ey - yr3
     deficit = np.sqrt(ddx * ddx + ddy * ddy) - tau
     if params.phi > math.pi / 2:
-        via = cand.r_eng[:, None] + np.hypot(xr3, yr3) + via_centre_slack - tau
+        via = cand.r_eng + np.hypot(xr3, yr3) + via_centre_slack - tau
         if nonconvex == "geodesic":
             far_c = np.abs(th_d[:, None, None] - (ta3 + sg * phi_eng)) > math.pi
             deficit = np.where(far_c, via, deficit)
         else:  # the rule on the entry angle
             far = (np.abs(th_d - ta) > math.pi)[:, None, None]
             deficit = np.where(far, np.inf if nonconvex == "cap" else via, deficit)
-    abs_psi = np.abs(wrap(ta3 + sg * cand.psi_rel[:, None]))  # wide cones: |psi| may pass pi
+    abs_psi = np.abs(wrap(ta3 + sg * cand.psi_rel))  # wide cones: |psi| may pass pi
     value = uniform_interp(abs_psi, 0.0, step, table.value)
     ok = (np.abs(ta3 + sg * phi_eng) <= params.phi + 1e-12) & (abs_psi <= table.psi_max)
     if not cand.escape_ok:
         ok &= np.stack(
             [_tangent_escape_exact(params, cand, ta, sgn[:, None]) for sgn in (side, -side)],
-            axis=-1,
+            axis=1,
         )
     if unsensed:
         # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex in
         # t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
         # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
         t = np.maximum(tau, 1e-12)  # tau = 0 (tau1* < 0) is reachable only in place
-        rate = cand.dx[:, None] * (ddx / t + params.nu) + sg * cand.dy[:, None] * (ddy / t)
+        rate = cand.dx * (ddx / t + params.nu) + sg * cand.dy * (ddy / t)
         ok &= (rate <= tol - sense_margin) & start_ok[:, None, None]
     feasible = ok & (deficit <= tol)
     capturable = feasible.reshape(B, -1).any(axis=1)
@@ -268,9 +269,11 @@ def stackelberg_simplified(
             v[need] = vn
             forced = need
     best = v.max(axis=1, keepdims=True)
-    pick = np.argmax(v >= best - TIE_TOL, axis=1)
-    k, s_idx = np.divmod(pick, 2)
+    # the earliest candidate within TIE_TOL of the best, then the defender's side
+    near = (v >= best - TIE_TOL).reshape(B, 2, -1)
+    k = np.argmax(near[:, 0] | near[:, 1], axis=1)
     rows = np.arange(B)
+    s_idx = np.where(near[rows, 0, k], 0, 1)
     chosen = capturable | forced
     sg = np.where(s_idx == 0, side, -side)
     th = sg * cand.theta[k]
@@ -280,7 +283,7 @@ def stackelberg_simplified(
     e = unit(ta + th)
     x_eng = xa + params.rho_a * e
     xc = xa - params.beta * params.rho_a * e
-    val = value[rows, k, s_idx]
+    val = value[rows, s_idx, k]
     cp = None
     if capture_points:
         if refine:
