@@ -348,3 +348,16 @@ def test_theta_max_r_non_increasing_and_capture_minimum_on_boundary() -> None:
         _, v4 = capture_point(p, cen, p.ac_radius, n_rings=4)
         _, v0 = capture_point(p, cen, p.ac_radius, n_rings=0)
         np.testing.assert_allclose(v0, v4, atol=1e-12)
+
+
+def test_stackelberg_simplified_tie_goes_to_the_defenders_side() -> None:
+    # an attacker entering on the cone's axis and a defender on (or within rounding
+    # of) that ray: both signs of theta give the same value, so the choice is the side
+    # the defender stands on (eq. stackelberg2's tie-break)
+    for off, sign in ((0.0, 1.0), (1e-12, 1.0), (-1e-12, -1.0), (1e-9, 1.0), (-1e-9, -1.0)):
+        for x in (0.0, 3.0, 5.5):
+            xd = np.array([[x, off]])
+            for kw in ({}, {"tau_step": P0.dt, "unsensed": True, "capture_points": False}):
+                res = stackelberg_simplified(P0, xd, np.zeros(1), **kw)
+                assert res.capturable[0]
+                assert np.sign(res.theta[0]) == sign, (x, off, kw)
