@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from agents.defender import warn_once
-from cone_env.geometry import apollonius_circle, dot2, unit, unit_rows
+from cone_env.geometry import apollonius_circle, dot2, put_rows, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy, engagement_index
 from cone_env.theory import (
@@ -95,9 +95,11 @@ class AnalyticAttacker(Policy):
             self.cmd[new] = -unit_rows(o[new, 0:2] * p.r_out)
         decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
         if np.count_nonzero(decide):
-            rows = np.flatnonzero(decide)
-            eng = engagement_index(o[rows], p.num_attackers)
-            self._decide(rows, o[rows, 0:2] * p.r_out, o[rows, 2:4] * p.r_out, eng, k[rows])
+            rows = decide.nonzero()[0]
+            # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
+            o_r = o.take(rows, 0)
+            eng = engagement_index(o_r, p.num_attackers)
+            self._decide(rows, o_r[:, 0:2] * p.r_out, o_r[:, 2:4] * p.r_out, eng, k[rows])
         # capture points are reached and held: slow down within a step of the goal,
         # which no row can be before its k_near (elsewhere the factor is exactly 1)
         if not np.count_nonzero(k >= self.k_near):
@@ -140,9 +142,9 @@ class AnalyticAttacker(Policy):
                 goal[capture] = self._capture_points(c[capture], r[capture], cn[capture])
             mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
         self.mode[rows] = mode
-        self.goal[rows] = goal
+        put_rows(self.goal, rows, goal)
         to_goal = goal - xa
-        self.cmd[rows] = unit_rows(to_goal)
+        put_rows(self.cmd, rows, unit_rows(to_goal))
         # it closes on the goal by at most nu dt a step, and its observed position is
         # off by float32 rounding (far below the margin)
         step = p.nu * p.dt

@@ -34,7 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from cone_env.geometry import apollonius_circle, dot2, unit, unit_rows
+from cone_env.geometry import apollonius_circle, dot2, put_rows, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy, engagement_index
 from cone_env.theory import stackelberg_full, stackelberg_simplified
@@ -168,7 +168,7 @@ class AnalyticDefender(Policy):
                 eng = self._engagement_index(o)[rows]
                 early = sensed[rows] & (k[rows] < self.k_eng[rows])
                 self.log_sensed_early[rows[early], eng[early]] = True
-                self._start_pursuit(rows, xd[rows], xa[rows], k[rows], eng)
+                self._start_pursuit(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows], eng)
                 approach &= ~start
                 n_phase = np.bincount(phase, minlength=4)
             if n_phase[APPROACH]:
@@ -189,8 +189,9 @@ class AnalyticDefender(Policy):
     # --------------------------------------------------------------- phases
     def _plan(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, eng: np.ndarray) -> None:
         p = self.params
-        xd0 = xd[rows]
-        ta0 = np.minimum(np.maximum(np.arctan2(xa[rows, 1], xa[rows, 0]), -p.phi), p.phi)
+        # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
+        xd0, xa0 = xd.take(rows, 0), xa.take(rows, 0)
+        ta0 = np.minimum(np.maximum(np.arctan2(xa0[:, 1], xa0[:, 0]), -p.phi), p.phi)
         t0 = time.perf_counter()
         # discrete-time slack: stopping on the centre costs up to a step; an aim a hair
         # inside the sensing circle must not be reached a step early
@@ -228,8 +229,8 @@ class AnalyticDefender(Policy):
         else:
             self.via_centre[rows] = False
         self.phase[rows] = np.where(ok, APPROACH, RESTART)
-        self.dir_a0[rows] = unit(ta0)
-        self._aim(rows, xd0, xa[rows], np.zeros(len(rows), dtype=np.int64))
+        put_rows(self.dir_a0, rows, unit(ta0))
+        self._aim(rows, xd0, xa0, np.zeros(len(rows), dtype=np.int64))
 
     def _approach(
         self, approach: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
@@ -246,7 +247,7 @@ class AnalyticDefender(Policy):
         redo &= approach
         if np.count_nonzero(redo):
             rows = np.flatnonzero(redo)
-            self._aim(rows, xd[rows], xa[rows], k[rows])
+            self._aim(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows])
 
     def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> None:
         """Set ``vel`` of ``rows`` to the velocity that reaches the engagement point
@@ -278,13 +279,13 @@ class AnalyticDefender(Policy):
         too_fast = n > 1.0
         if np.count_nonzero(too_fast):
             u = np.where(too_fast, u / np.maximum(n, 1e-300), u)
-        self.vel[rows] = u
+        put_rows(self.vel, rows, u)
 
     def _start_pursuit(
         self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray, eng: np.ndarray
     ) -> None:
         c, r = apollonius_circle(xa, xd, self.params.nu)
-        self.ac_c0[rows] = c
+        put_rows(self.ac_c0, rows, c)
         self.ac_r0[rows] = r
         self.phase[rows] = PURSUE
         self.log_t_pursuit[rows, eng] = k * self.params.dt
