@@ -438,12 +438,14 @@ class BatchGame:
             n2 = dot2(u, u)
             if n2.max() <= _UNIT2:
                 return u
-            # the arithmetic of _scale_to_unit: rows of norm > 1 divided by their norm,
-            # the others by 1 (exactly themselves), without picking rows (and column
-            # by column: a broadcast along the trailing axis of 2 is slow)
-            norm = np.where(n2 > _UNIT2, np.sqrt(n2), 1.0)
-            u[..., 0] /= norm
-            u[..., 1] /= norm
+            # the arithmetic of _scale_to_unit: rows of norm > 1 divided by their norm
+            # (column by column: a broadcast along the trailing axis of 2 is slow)
+            n2f = n2.reshape(-1)
+            big = (n2f > _UNIT2).nonzero()[0]
+            norm = np.sqrt(n2f.take(big))
+            uf = u.reshape(-1, 2)  # (u is a fresh contiguous array: a view)
+            for col in (uf[:, 0], uf[:, 1]):
+                col[big] = col.take(big) / norm
             return u
         u[0] = validate_actions(u[0], b, "defender")
         u[1] = validate_actions(u[1], b, "attacker")

@@ -182,8 +182,11 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     # a start that slid onto a wall may sit a rounding error outside it
     c = (sp >= -_ON_WALL) & (sq < 0.0)
     cross = c[0] | c[1]
-    if not np.count_nonzero(cross):
+    n_cross = np.count_nonzero(cross)
+    if not n_cross:
         return q
+    if n_cross == len(cross):  # (the core passes only such rows: no gather and scatter)
+        return _slide_rows(p, q.copy(), sp, sq, phi, apex)
     # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
     rows = cross.nonzero()[0]
     q = q.copy()
