@@ -236,10 +236,9 @@ def _slide_rows(
     wall = np.minimum(lam[0], lam[1]) < np.inf
     if np.count_nonzero(wall):
         # (on every row and kept where a wall is hit: cheaper than picking the rows)
-        wkx, wky = wx.take(k), wy.take(k)
-        s = np.maximum(qx * wkx + qy * wky, 0.0)
-        np.copyto(qx, s * wkx, where=wall)
-        np.copyto(qy, s * wky, where=wall)
+        cx, cy = _onto_ray(qx, qy, wx.take(k), wy.take(k))
+        np.copyto(qx, cx, where=wall)
+        np.copyto(qy, cy, where=wall)
     outside = ~in_sector(q, phi, tol=0.0)
     if np.count_nonzero(outside):
         o = outside.nonzero()[0]
@@ -247,12 +246,19 @@ def _slide_rows(
     return q
 
 
+def _onto_ray(
+    x: np.ndarray, y: np.ndarray, wx: np.ndarray, wy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest point ``max(p . w, 0) w`` of the ray along the unit ``w`` to ``p = (x, y)``."""
+    s = np.maximum(x * wx + y * wy, 0.0)
+    return s * wx, s * wy
+
+
 def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
     """Nearest point of the wall rays (the sector's boundary) to points outside it."""
     _, wx, wy, _, _ = _wall_columns(phi)
     x0, x1 = x[:, 0], x[:, 1]
-    s = np.maximum(x0 * wx + x1 * wy, 0.0)  # (2, B): the coordinate along each ray
-    cx, cy = s * wx, s * wy  # the nearest point of each ray
+    cx, cy = _onto_ray(x0, x1, wx, wy)  # (2, B): the nearest point of each ray
     dx, dy = cx - x0, cy - x1
     d2 = dx * dx + dy * dy
     # the nearer ray, the first on a tie (argmin's choice, without its overhead)
