@@ -277,21 +277,24 @@ class BatchGame:
         self.steps[idx] = 0
         self.counts[idx] = 0
         self.done[idx] = False
-        self._spawn(idx)
+        self._spawn(idx, self.engagement[idx])
         self._all_live = not self.done.any()
         self._t_max = int(self.t_steps.max())
         self.started = True
 
-    def _spawn(self, idx: np.ndarray) -> None:
-        """Place the next attacker of each game in ``idx`` on the outer arc."""
+    def _spawn(self, idx: np.ndarray, eng: np.ndarray) -> None:
+        """Place attacker ``eng[i]`` of each game ``idx[i]`` on the outer arc."""
         n = self.params.num_attackers
-        # (1-D fancy indexing, flat or by column: the fast kind)
-        th = self.arrivals.reshape(-1)[idx * n + self.engagement[idx]]
+        # (flat indices and put_rows: the fast kinds of fancy indexing)
+        th = self.arrivals.reshape(-1).take(idx * n + eng)
         self.theta_a0[idx] = th
-        self.pos[1, :, 0][idx] = self._r_out * np.cos(th)
-        self.pos[1, :, 1][idx] = self._r_out * np.sin(th)
+        xa = np.empty((len(idx), 2))
+        np.cos(th, out=xa[:, 0])
+        np.sin(th, out=xa[:, 1])
+        xa *= self._r_out
+        put_rows(self.pos[1], idx, xa)
         self.t_steps[idx] = 0
-        self._remaining[idx] = (n - self.engagement[idx]) / n
+        self._remaining[idx] = (n - eng) / n
 
     # ------------------------------------------------------------------- step
     def step(self, u_d: np.ndarray, u_a: np.ndarray) -> StepResult:
@@ -550,11 +553,12 @@ class BatchGame:
         idx = hit_rows
         # (flat indices: 1-D fancy indexing is the fast kind; the rows do not repeat)
         self.counts.reshape(-1)[idx * 5 + ev] += 1
-        self.engagement[idx] += 1
-        fin = self.engagement[idx] >= p.num_attackers
-        go = idx[~fin]
-        if go.size:
-            self._spawn(go)
+        eng = self.engagement.take(idx) + 1
+        self.engagement[idx] = eng
+        fin = eng >= p.num_attackers
+        if np.count_nonzero(fin) < len(idx):
+            go = ~fin
+            self._spawn(idx[go], eng[go])
         if np.count_nonzero(fin):
             last = idx[fin]
             terminated[last] = True

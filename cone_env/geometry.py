@@ -146,10 +146,13 @@ def in_sector(x: np.ndarray, phi: float, tol: float = 1e-9) -> np.ndarray:
     points that slid onto a wall.
     """
     x = np.asarray(x, dtype=np.float64)
-    s_plus, s_minus = wall_sides(x, phi)
+    c, s = _wall_columns(phi)[0]
+    # the wall sides are s x -+ c y; in floats their min and max are exactly
+    # s x - |c y| and s x + |c y| (rounding is monotone): one product fewer
+    sx, cy = s * x[..., 0], np.abs(c * x[..., 1])
     if phi <= np.pi / 2:
-        return np.minimum(s_plus, s_minus) >= -tol
-    return np.maximum(s_plus, s_minus) >= -tol
+        return sx - cy >= -tol
+    return sx + cy >= -tol
 
 
 def in_target(x: np.ndarray, params: GameParams, tol: float = 1e-9) -> np.ndarray:
@@ -185,13 +188,23 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     n_cross = np.count_nonzero(cross)
     if not n_cross:
         return q
+    # the move crosses a line if it goes from the inner side (or on the line) to
+    # strictly beyond it and farther out (a move ending outside, however it got
+    # there, is caught by the slide's final projection)
+    crossing = c & (sq < sp)
     if n_cross == len(cross):  # (the core passes only such rows: no gather and scatter)
-        return _slide_rows(p, q.copy(), sp, sq, phi, apex)
+        return _slide_rows(p, q.copy(), sp, sq, crossing, phi, apex)
     # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
     rows = cross.nonzero()[0]
     q = q.copy()
     slid = _slide_rows(
-        p.take(rows, 0), q.take(rows, 0), sp.take(rows, 1), sq.take(rows, 1), phi, apex
+        p.take(rows, 0),
+        q.take(rows, 0),
+        sp.take(rows, 1),
+        sq.take(rows, 1),
+        crossing.take(rows, 1),
+        phi,
+        apex,
     )
     put_rows(q, rows, slid)
     return q
@@ -209,20 +222,26 @@ def _wall_sides_rows(x: np.ndarray, phi: float) -> np.ndarray:
 
 
 def _slide_rows(
-    p: np.ndarray, q: np.ndarray, sp: np.ndarray, sq: np.ndarray, phi: float, apex: float
+    p: np.ndarray,
+    q: np.ndarray,
+    sp: np.ndarray,
+    sq: np.ndarray,
+    crossing: np.ndarray,
+    phi: float,
+    apex: float,
 ) -> np.ndarray:
     """:func:`slide_in_sector` for rows whose move crosses a wall line (``sp``, ``sq``:
-    their ``(2, B)`` wall sides). Overwrites and returns ``q``.
+    their ``(2, B)`` wall sides; ``crossing``: which lines each move crosses).
+    Overwrites and returns ``q``.
 
     Elementwise arithmetic only (no BLAS products), so a row's result does not
     depend on how many rows are processed with it.
     """
     _, wx, wy, _, _ = _wall_columns(phi)
-    # the move goes from the inner side (or on the line) to strictly beyond it
-    crossing = (sp >= -_ON_WALL) & (sq < np.minimum(sp, 0.0))
-    # (where not crossing, sp - sq may be 0: divide by 1 there, the value is unused)
-    lam = np.maximum(sp, 0.0) / np.where(crossing, sp - sq, 1.0)
-    lam = np.where(crossing, lam, np.inf)
+    # the fraction of the move at the line (inf where it is not crossed; there
+    # sp - sq may be 0, so only the crossed lines are divided)
+    lam = np.full(sp.shape, np.inf)
+    np.divide(np.maximum(sp, 0.0), sp - sq, out=lam, where=crossing)
     lam_c = np.minimum(lam, 1.0)
     px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
     hit_x = px + lam_c * (qx - px)
