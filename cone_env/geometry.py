@@ -35,8 +35,10 @@ __all__ = [
 _EPS = 1e-12
 _ON_WALL = 1e-9  # distance within which a point counts as on a wall line
 APEX_RADIUS = 1e-6
-"""Radius of the rounded apex, relative to ``r0 + rho_t``: moves that cross a wall this
-close to the apex pass round it. Far below a step, above float32 rounding of positions."""
+"""Radius of the rounded apex of a non-convex cone, relative to ``r0 + rho_t``: moves that
+cross a wall this close to the apex pass round it. Far below a step, above float32
+rounding of positions. (In a convex cone a slide ends at the nearest point of the
+sector, which needs no such rule.)"""
 
 
 def unit(theta: np.ndarray | float) -> np.ndarray:
@@ -172,15 +174,32 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     the side walls are impenetrable: motion into a wall slides along it.
 
     For a straight wall, sliding (stop at the wall, keep the tangential part of
-    the rest of the move) equals projecting ``q`` onto the wall's line, which is
-    what we do for the wall ray the segment crosses first. The segment test also
-    catches a move that would tunnel through the thin forbidden wedge of a
-    non-convex cone. A final projection onto the nearer wall ray keeps every
-    result inside the sector (it matters only for moves through the apex).
-    Only the rows whose move crosses a wall line are touched. ``apex``: a wall
-    crossing closer than this to the apex passes round it (the corner is rounded),
-    so a player that reached the apex up to rounding can turn round it.
+    the rest of the move) equals projecting ``q`` onto the wall's line.
+
+    In a convex cone (``phi <= pi/2``) the end is the nearest point of the sector
+    to ``q``: a move that ends beyond one wall slides along it, one that ends
+    behind the apex stops at the apex or slides along the wall on its side.
+
+    In a non-convex cone the end is the projection of ``q`` onto the wall ray the
+    segment crosses first; the segment test catches a move that would tunnel
+    through the thin forbidden wedge. A final projection onto the nearer wall ray
+    keeps every result inside the sector (it matters only for moves through the
+    apex). Only the rows whose move crosses a wall line are touched. ``apex``: a
+    wall crossing closer than this to the apex passes round it (the corner is
+    rounded), so a player that reached the apex up to rounding can turn round it.
     """
+    if phi <= np.pi / 2:
+        out = ~in_sector(q, phi, tol=0.0)
+        n_out = np.count_nonzero(out)
+        if not n_out:
+            return q
+        if n_out == len(out):  # (the core passes only such rows: no gather and scatter)
+            return _nearest_in_convex_sector(q, phi)
+        # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
+        rows = out.nonzero()[0]
+        q = q.copy()
+        put_rows(q, rows, _nearest_in_convex_sector(q.take(rows, 0), phi))
+        return q
     sp, sq = _wall_sides_rows(p, phi), _wall_sides_rows(q, phi)
     # a start that slid onto a wall may sit a rounding error outside it
     c = (sp >= -_ON_WALL) & (sq < 0.0)
@@ -194,7 +213,6 @@ def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_
     crossing = c & (sq < sp)
     if n_cross == len(cross):  # (the core passes only such rows: no gather and scatter)
         return _slide_rows(p, q.copy(), sp, sq, crossing, phi, apex)
-    # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
     rows = cross.nonzero()[0]
     q = q.copy()
     slid = _slide_rows(
@@ -263,6 +281,24 @@ def _slide_rows(
         o = outside.nonzero()[0]
         put_rows(q, o, _project_to_sector(q.take(o, 0), phi))
     return q
+
+
+def _nearest_in_convex_sector(q: np.ndarray, phi: float) -> np.ndarray:
+    """Nearest point of a convex sector (``phi <= pi/2``) to points ``q`` (B, 2) outside it.
+
+    The nearest point of the wall ray on ``q``'s side of the axis: a point outside
+    the sector with ``y > 0`` lies beyond the wall at ``+phi`` (and perhaps the
+    other too), and by the sector's mirror symmetry that wall's ray is the nearer
+    one (on the axis both give the apex). A nearest point of a convex set is the
+    end of sliding along its walls, and never farther from a start inside it.
+    """
+    _, wx, wy, _, _ = _wall_columns(phi)
+    k = (q[:, 1] < 0.0).astype(np.intp)
+    out = np.empty_like(q)
+    cx, cy = _onto_ray(q[:, 0], q[:, 1], wx.take(k), wy.take(k))
+    out[:, 0] = cx
+    out[:, 1] = cy
+    return out
 
 
 def _onto_ray(

@@ -6,11 +6,12 @@ Issue 7 asks how far the numpy core is from a compiled loop of the same game. Th
 module is that reference and nothing else: no part of the package uses it (one numpy
 core serves everything). It follows ``BatchGame.step`` rule by rule, one game at a
 time: commands of norm > 1 act as their unit direction; both players slide along the
-walls (``slide_in_sector``: the first wall crossed, projection onto its ray, the rounded
-apex, a final projection into the sector), the defender also along the outer arc;
-capture, breach and evasion are swept over the step's segments, the earliest wins and a
-tie goes to capture; timeouts; the next attacker appears on the outer arc. The
-arithmetic is written in the core's order, so :func:`check` asks for the same bits.
+walls (``slide_in_sector``: in a convex cone the nearest point of the sector; else the
+first wall crossed, projection onto its ray, the rounded apex, a final projection into
+the sector), the defender also along the outer arc; capture, breach and evasion are
+swept over the step's segments, the earliest wins and a tie goes to capture; timeouts;
+the next attacker appears on the outer arc. The arithmetic is written in the core's
+order, so :func:`check` asks for the same bits.
 
 Simplification for timing only: a finished game starts again from engagement 0 with
 its entry angles (the core's benchmark draws new ones), which is rare and cheap.
@@ -36,6 +37,12 @@ def _slide(
     px: float, py: float, qx: float, qy: float, c: float, s: float, apex: float, convex: bool
 ) -> tuple[float, float]:
     """slide_in_sector for one move (walls w0 = (c, s), w1 = (c, -s))."""
+    if convex:  # the nearest point of the sector: the ray on q's side of the axis
+        if s * qx - abs(c * qy) >= 0.0:
+            return qx, qy
+        wy = -s if qy < 0.0 else s
+        sv = max(qx * c + qy * wy, 0.0)
+        return sv * c, sv * wy
     sp0 = s * px - c * py
     sp1 = s * px + c * py
     sq0 = s * qx - c * qy

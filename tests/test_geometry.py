@@ -420,6 +420,31 @@ def test_moves_from_the_apex_into_the_sector_are_free(phi: float) -> None:
     np.testing.assert_array_equal(out, q)
 
 
+@pytest.mark.parametrize("phi", [0.05, 0.5, math.pi / 4, math.pi / 3, 1.4, math.pi / 2])
+def test_convex_slide_ends_at_the_nearest_point_of_the_sector(phi: float) -> None:
+    """In a convex cone sliding along the walls ends at the nearest point of the
+    sector: checked against the nearest of 20001 points along each wall ray, for
+    moves that end beyond one wall, behind the apex, or inside."""
+    rng = np.random.default_rng(11)
+    n = 400
+    p = rng.uniform(0.0, 3.0, n)[:, None] * unit(rng.uniform(-phi, phi, n))
+    q = p + rng.uniform(0.0, 4.0, n)[:, None] * unit(rng.uniform(-np.pi, np.pi, n))
+    end = slide_in_sector(p, q, phi)
+    s = np.linspace(0.0, 10.0, 20001)  # the rays up to |q| <= 7, every 5e-4
+    rays = np.concatenate([s[:, None] * _wall(phi, k) for k in (0, 1)])
+    brute = np.linalg.norm(q[:, None, :] - rays[None], axis=-1).min(axis=1)
+    inside = _true_in_sector(q, phi)
+    assert 0 < inside.sum() < n and (q[~inside] @ _wall(phi, 0) < 0).any()  # all kinds
+    np.testing.assert_array_equal(end[inside], q[inside])
+    got = np.linalg.norm(q - end, axis=1)
+    # the nearest point lies between two samples, at most 2.5e-4 from one of them
+    assert (got[~inside] <= brute[~inside] + 1e-12).all()
+    assert (got[~inside] >= brute[~inside] - 2.5e-4).all()
+    assert in_sector(end, phi, tol=1e-12).all()
+    # never farther from the start than the move itself (a projection onto a convex set)
+    assert (np.linalg.norm(end - p, axis=1) <= np.linalg.norm(q - p, axis=1) + 1e-12).all()
+
+
 def test_put_rows_writes_what_fancy_assignment_writes() -> None:
     # the hot loop scatters points through complex views; every other layout (a
     # strided view, float32, a broadcast source) must fall back to plain indexing
