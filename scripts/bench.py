@@ -21,6 +21,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -47,6 +48,17 @@ def _timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
     w0, c0 = time.perf_counter(), time.process_time()
     out = fn()
     return time.perf_counter() - w0, time.process_time() - c0, out
+
+
+def _rounds_row(
+    name: str, values: list[float], unit: str, goal: str, cpu: list[float] | None = None
+) -> Row:
+    """A figure measured in several rounds: the median, with every round kept (and the
+    median CPU rate, for rates)."""
+    extra: dict[str, Any] = {"rounds": values}
+    if cpu is not None:
+        extra["cpu_rate"] = statistics.median(cpu)
+    return _row(name, statistics.median(values), unit, goal, **extra)
 
 
 # ---------------------------------------------------------------- environments
@@ -77,19 +89,11 @@ def aec_rate(n_joint: int) -> tuple[float, float, int]:
 
 
 def bench_envs(quick: bool) -> list[Row]:
+    """The AEC and the parallel env, alternating for three rounds (medians; every
+    round in the JSON)."""
     rows = []
     n_joint = 20_000 if quick else 100_000
     acts = _env_actions(n_joint)
-    wall, cpu, steps = aec_rate(n_joint)
-    rows.append(
-        _row(
-            "AEC env cone_env.env(), joint steps/s",
-            steps / wall,
-            "steps/s",
-            ">= 20,000",
-            cpu_rate=steps / cpu,
-        )
-    )
 
     def par() -> int:
         env = cone_env.parallel_env()
@@ -100,10 +104,19 @@ def bench_envs(quick: bool) -> list[Row]:
             env.step({"defender": acts[i, 0], "attacker": acts[i, 1]})
         return n_joint
 
-    wall, cpu, steps = _timed(par)
-    rows.append(
-        _row("parallel env, joint steps/s", steps / wall, "steps/s", "> AEC", cpu_rate=steps / cpu)
-    )
+    aec: list[tuple[float, float]] = []
+    parallel: list[tuple[float, float]] = []
+    for _ in range(3):
+        for out, run in ((aec, lambda: aec_rate(n_joint)), (parallel, lambda: _timed(par))):
+            wall, cpu, steps = run()
+            out.append((steps / wall, steps / cpu))
+    for name, goal, rates in (
+        ("AEC env cone_env.env(), joint steps/s", ">= 20,000", aec),
+        ("parallel env, joint steps/s", "> AEC", parallel),
+    ):
+        rows.append(
+            _rounds_row(name, [r for r, _ in rates], "steps/s", goal, [c for _, c in rates])
+        )
     try:
         from mpe2 import simple_tag_v3
     except ImportError:
@@ -155,56 +168,58 @@ def core_rate(p: GameParams, b: int, budget: float) -> tuple[float, float, int]:
 
 
 def bench_core(quick: bool) -> list[Row]:
+    """The core at each batch size; at 1024 and 16384 five rounds, each followed by the
+    numba reference (when installed), reported as medians with every round in the JSON:
+    this VM's speed drifts within seconds, and alternating keeps the ratio fair."""
     rows = []
     p = GameParams()
-    budget = 3e5 if quick else 3e6  # env-steps per batch size
-    rates: dict[int, float] = {}
+    budget = 3e5 if quick else 3e6  # env-steps per batch size and round
+    numba, diff = _numba_reference(p)
     for b in (1, 64, 1024, 16384):
-        wall, cpu, steps = core_rate(p, b, budget)
+        rates, cpu_rates, refs = [], [], []
+        for _ in range(5 if b >= 1024 else 1):
+            wall, cpu, steps = core_rate(p, b, budget)
+            rates.append(steps / wall)
+            cpu_rates.append(steps / cpu)
+            if numba is not None and b >= 1024:
+                refs.append(numba.rate(p, b, budget))
         goal = ">= 5e6 (batch >= 1024)" if b >= 1024 else ""
-        rates[b] = steps / wall
         rows.append(
-            _row(
-                f"batched core, batch {b}, env-steps/s",
-                steps / wall,
-                "steps/s",
-                goal,
-                cpu_rate=steps / cpu,
-            )
+            _rounds_row(f"batched core, batch {b}, env-steps/s", rates, "steps/s", goal, cpu_rates)
         )
-    return rows + _numba_limit(p, rates, budget)
+        if refs:
+            rows.append(
+                _row(
+                    f"numba loop of the same step (reference), batch {b}, env-steps/s",
+                    statistics.median(refs),
+                    "steps/s",
+                    "reference",
+                    rounds=refs,
+                    max_position_difference_from_core=diff,
+                )
+            )
+            rows.append(
+                _row(
+                    f"numba loop / batched core, batch {b} (median of the rounds' ratios)",
+                    statistics.median([r / c for r, c in zip(refs, rates, strict=True)]),
+                    "x",
+                    "<= 3 (batch >= 1024)",
+                )
+            )
+    return rows
 
 
-def _numba_limit(p: GameParams, core_rates: dict[int, float], budget: float) -> list[Row]:
-    """The same step as a hand-written numba loop (scripts/bench_numba.py), checked
-    bit for bit against the core first, and the core's rate as a share of it."""
+def _numba_reference(p: GameParams) -> tuple[Any, float]:
+    """scripts/bench_numba.py and its largest position difference from the core over a
+    checking run (0: the same bits); ``(None, nan)``, with a note, when numba is not
+    installed (it is in the bench extra)."""
     try:
         import bench_numba
-    except ImportError:  # numba is in the bench extra; without it, say so
+    except ImportError:
         print("  (numba not installed: no compiled reference)", file=sys.stderr)
-        return []
-    diff, _ = bench_numba.check(p)
-    rows = []
-    for b in (1024, 16384):
-        r = bench_numba.rate(p, b, budget)
-        rows.append(
-            _row(
-                f"numba loop of the same step (reference), batch {b}, env-steps/s",
-                r,
-                "steps/s",
-                "reference",
-                max_position_difference_from_core=diff,
-            )
-        )
-        rows.append(
-            _row(
-                f"numba loop / batched core, batch {b}",
-                r / core_rates[b],
-                "x",
-                "<= 3 (batch >= 1024)",
-            )
-        )
-    return rows
+        return None, float("nan")
+    diff, _ = bench_numba.check(p)  # (raises if the outcomes differ)
+    return bench_numba, diff
 
 
 # ------------------------------------------------------------------- evaluator
@@ -215,31 +230,34 @@ def bench_evaluator(quick: bool) -> list[Row]:
     rows = []
     trials, arrivals = (100, 20) if quick else (100, 200)
     evaluate("analytic", "analytic", trials=2, attackers=2)  # build the theory tables
-    results = {}
+    results: dict[int | str, Any] = {}
+    walls: dict[int | str, list[float]] = {1: [], "auto": []}
     # one process, then the trials shared among one forked process per core (the
-    # default of cone-eval run); the result is the same bit for bit
+    # default of cone-eval run), alternating for three rounds; the result is the same
+    # bit for bit
+    for _ in range(3 if not quick else 1):
+        for workers in (1, "auto"):
+            wall, _, res = _timed(
+                lambda w=workers: evaluate(
+                    "analytic", "analytic", trials=trials, attackers=arrivals, seed=0, workers=w
+                )
+            )
+            results[workers] = res
+            walls[workers].append(wall)
     for workers in (1, "auto"):
-        wall, cpu, res = _timed(
-            lambda w=workers: evaluate(
-                "analytic", "analytic", trials=trials, attackers=arrivals, seed=0, workers=w
-            )
-        )
-        results[workers] = res
+        res = results[workers]
+        wall = statistics.median(walls[workers])
         label = "1 process" if workers == 1 else f"{res.workers} worker processes"
-        rows.append(
-            _row(
-                f"evaluator analytic vs analytic, {trials} x {arrivals}, {label}, wall time",
-                wall,
-                "s",
-                "< 10 s" if not quick and workers != 1 else "",
-                cpu_s_of_this_process=cpu,
-                capture_pct=res.summary()[0],
-                workers=res.workers,
-            )
+        row = _rounds_row(
+            f"evaluator analytic vs analytic, {trials} x {arrivals}, {label}, wall time",
+            walls[workers],
+            "s",
+            "< 10 s" if not quick and workers != 1 else "",
         )
+        rows.append({**row, "capture_pct": res.summary()[0], "workers": res.workers})
         rows.append(
             _row(
-                f"evaluator analytic vs analytic, {label}, env-steps/s",
+                f"evaluator analytic vs analytic, {label}, env-steps/s (median round)",
                 res.env_steps / wall,
                 "steps/s",
                 "",
@@ -476,8 +494,14 @@ def main(argv: list[str] | None = None) -> int:
         for r in fn(args.quick):
             r["section"] = name
             rows.append(r)
+            # (rates measured in rounds: the best round too, what the code does when the
+            # VM is not slowed down, as timeit reports its best)
+            rounds = r.get("rounds", [])
+            pick = min if r["unit"] == "s" else max
+            best = f"  (best of {len(rounds)}: {pick(rounds):,.4g})" if len(rounds) > 1 else ""
             print(
-                f"  {r['quantity']:<72} {r['value']:>14,.4g} {r['unit']:<8} {r['goal']}", flush=True
+                f"  {r['quantity']:<72} {r['value']:>14,.4g} {r['unit']:<8} {r['goal']}{best}",
+                flush=True,
             )
     meta = {
         "python": platform.python_version(),
