@@ -310,7 +310,9 @@ class BatchGame:
         q = p0 + self._commands(u_d, u_a) * self._speed
         if self.batch_size == 1 and self._all_live and self._quiet_one(p0, q):
             return self._quiet_step(q)
-        quiet, inside = self._quiet(p0, q)
+        # the games whose engagement times out in this step (None: surely none)
+        due = self.t_steps + 1 >= self._max_steps if self._t_max + 1 >= self._max_steps else None
+        quiet, inside = self._quiet(p0, q, due)
         # np.count_nonzero is a much cheaper any()/all() than the ndarray methods on the
         # small masks of the hot loop (here and in the agents)
         if self._all_live:
@@ -321,7 +323,7 @@ class BatchGame:
             # those stay where they are and count no steps, as in the exact step
             q[:, self.done] = p0[:, self.done]
             return self._quiet_step(q, ~self.done)
-        return self._step_exact(p0, q, quiet, inside)
+        return self._step_exact(p0, q, quiet, inside, due)
 
     def _quiet_step(self, q: np.ndarray, live: np.ndarray | int = 1) -> StepResult:
         """The step when no game touches a boundary or can end: the exact step would
@@ -368,9 +370,12 @@ class BatchGame:
                 return False
         return True
 
-    def _quiet(self, p0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _quiet(
+        self, p0: np.ndarray, q: np.ndarray, due: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Games whose move ``p0 -> q`` surely touches no wall, outer arc, target or
-        other player, and does not time out: for them the exact step returns ``q``.
+        other player, and does not time out (``due``): for them the exact step returns
+        ``q``.
         Also ``(2, B)``: which players' moves surely cross no wall (``None`` when not
         computed), so the exact step slides only the others.
 
@@ -393,7 +398,8 @@ class BatchGame:
         r2 = dot2(q, q)
         rel = q[1] - q[0]
         rel2 = dot2(rel, rel)
-        quiet = inside[0] & inside[1] & (np.maximum(r2[0], r2[1]) <= self._r_out2)
+        ok = inside & (r2 <= self._r_out2)
+        quiet = ok[0] & ok[1]
         quiet &= r2[1] > self._breach_guard2
         near = rel2 <= self._capture_guard2
         if np.count_nonzero(near):
@@ -404,10 +410,10 @@ class BatchGame:
             reach = self._capture_reach + np.sqrt(dot2(e, e))
             near &= rel2 <= reach * reach
         quiet &= ~near
-        if self._t_max + 1 >= self._max_steps:
+        if due is not None:
             # only the games whose engagement times out in this step need the exact
             # step (under random actions some game of a large batch often does)
-            quiet &= self.t_steps + 1 < self._max_steps
+            quiet &= ~due
         return quiet, inside
 
     def _commands(self, u_d: np.ndarray, u_a: np.ndarray) -> np.ndarray:
@@ -455,7 +461,12 @@ class BatchGame:
         return u
 
     def _step_exact(
-        self, p0: np.ndarray, q: np.ndarray, quiet: np.ndarray, inside: np.ndarray | None
+        self,
+        p0: np.ndarray,
+        q: np.ndarray,
+        quiet: np.ndarray,
+        inside: np.ndarray | None,
+        due: np.ndarray | None,
     ) -> StepResult:
         """The general step for the games not proven quiet: wall sliding, swept event
         tests, timeouts, arrivals. Quiet games just take their move."""
@@ -518,23 +529,24 @@ class BatchGame:
             lam1 = np.minimum(lam, 1.0)
             cap = lam_c <= lam1
             hit = cap | (lam <= 1.0)
-            if self._t_max + 1 >= self._max_steps:
+            if due is not None:
                 # a timeout ends an engagement only if nothing else did
-                hit |= self.t_steps[rows] + 1 >= self._max_steps
+                hit |= due.take(rows)
             if np.count_nonzero(hit):
                 h = hit.nonzero()[0]
-                hit_rows = rows[h]
-                cap, lam_c, lam1 = cap[h], lam_c[h], lam1[h]
+                hit_rows = rows.take(h)
+                # (the codes on all rows, then one gather: fewer calls than gathering
+                # each operand)
                 ev = np.where(
                     cap,
                     Event.CAPTURE,
                     np.where(
-                        lam[h] > 1.0,
+                        lam > 1.0,
                         Event.TIMEOUT,
-                        np.where(lam_b[h] <= lam_e[h], Event.BREACH, Event.EVASION),
+                        np.where(lam_b <= lam_e, Event.BREACH, Event.EVASION),
                     ),
-                )
-                lam_ev = np.where(cap, lam_c, lam1)[:, None]
+                ).take(h)
+                lam_ev = np.where(cap, lam_c, lam1).take(h)[:, None]
                 xa0h = xa0.take(h, 0)
                 point = xa0h + lam_ev * (xa1.take(h, 0) - xa0h)
         self.pos = q

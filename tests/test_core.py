@@ -590,7 +590,7 @@ def test_quiet_test_of_one_game_agrees_with_the_batched_one(phi: float) -> None:
         q = p0 + rng.normal(0, p.dt, (2, 1, 2))
         if rng.random() < 0.1:  # a move that ends exactly on a guard radius
             q[1, 0] *= p.r_out / np.sqrt(q[1, 0] @ q[1, 0])
-        quiet, _ = g._quiet(p0, q)
+        quiet, _ = g._quiet(p0, q, None)
         one = g._quiet_one(p0, q)
         assert one == bool(quiet[0]), (p0, q)
         answers.append(one)
@@ -638,7 +638,7 @@ def test_a_step_without_events_returns_the_shared_read_only_result() -> None:
         g.pos[1, 0] = (p.r0 + 0.05, 0.0)
         u_d, u_a = np.zeros((b, 2)), np.tile([[-1.0, 0.0]], (b, 1))
         q = g.pos + g._commands(u_d, u_a) * g._speed
-        assert not g._quiet(g.pos, q)[0][0]
+        assert not g._quiet(g.pos, q, None)[0][0]
         res = g.step(u_d, u_a)
         assert not res.event.any() and res.n_ended == 0
         for a in (res.event, res.event_point, res.reward, res.terminated):
