@@ -248,9 +248,9 @@ def _slide_rows(
     phi: float,
     apex: float,
 ) -> np.ndarray:
-    """:func:`slide_in_sector` for rows whose move crosses a wall line (``sp``, ``sq``:
-    their ``(2, B)`` wall sides; ``crossing``: which lines each move crosses).
-    Overwrites and returns ``q``.
+    """:func:`slide_in_sector` in a non-convex cone, for rows whose move crosses a wall
+    line (``sp``, ``sq``: their ``(2, B)`` wall sides; ``crossing``: which lines each
+    move crosses). Overwrites and returns ``q``.
 
     Elementwise arithmetic only (no BLAS products), so a row's result does not
     depend on how many rows are processed with it.

@@ -68,10 +68,8 @@ def _slide(
         sv = max(qx * c + qy * wy, 0.0)
         qx = sv * c
         qy = sv * wy
-    a = s * qx - c * qy
-    b = s * qx + c * qy
-    inside = min(a, b) >= 0.0 if convex else max(a, b) >= 0.0
-    if not inside:  # the nearest point of the two wall rays
+    # (a non-convex sector: the union of the two walls' inner half-planes)
+    if max(s * qx - c * qy, s * qx + c * qy) < 0.0:  # the nearest point of the two wall rays
         s0 = max(qx * c + qy * s, 0.0)
         s1 = max(qx * c + qy * -s, 0.0)
         x0, y0, x1, y1 = s0 * c, s0 * s, s1 * c, s1 * -s
