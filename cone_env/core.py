@@ -188,6 +188,7 @@ class BatchGame:
         """Entry angle of each game's active attacker."""
         self.arrivals = np.zeros((b, n))
         """Entry angles of all the episode's attackers, drawn at reset."""
+        self._entry_points = np.zeros((b, n, 2))  # R_out u(arrivals), computed at reset
         self.engagement = np.zeros(b, dtype=np.int64)
         """Index of the current engagement (= engagements completed)."""
         self.t_steps = np.zeros(b, dtype=np.int64)
@@ -272,6 +273,13 @@ class BatchGame:
             elif self.rngs[i] is None:
                 self.rngs[i] = np.random.default_rng()
             self.arrivals[i] = self.rngs[i].uniform(-p.phi, p.phi, p.num_attackers)
+        # the entry points once per episode, so that an arrival is a gather
+        th = self.arrivals[idx]
+        xy = np.empty((*th.shape, 2))
+        np.cos(th, out=xy[..., 0])
+        np.sin(th, out=xy[..., 1])
+        xy *= self._r_out
+        self._entry_points[idx] = xy
         self.pos[0, idx] = 0.0
         self.engagement[idx] = 0
         self.steps[idx] = 0
@@ -286,13 +294,9 @@ class BatchGame:
         """Place attacker ``eng[i]`` of each game ``idx[i]`` on the outer arc."""
         n = self.params.num_attackers
         # (flat indices and put_rows: the fast kinds of fancy indexing)
-        th = self.arrivals.reshape(-1).take(idx * n + eng)
-        self.theta_a0[idx] = th
-        xa = np.empty((len(idx), 2))
-        np.cos(th, out=xa[:, 0])
-        np.sin(th, out=xa[:, 1])
-        xa *= self._r_out
-        put_rows(self.pos[1], idx, xa)
+        flat = idx * n + eng
+        self.theta_a0[idx] = self.arrivals.reshape(-1).take(flat)
+        put_rows(self.pos[1], idx, self._entry_points.reshape(-1, 2).take(flat, 0))
         self.t_steps[idx] = 0
         self._remaining[idx] = (n - eng) / n
 
