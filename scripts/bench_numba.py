@@ -171,7 +171,7 @@ class NumbaGames:
         ref = BatchGame(params, batch)
         ref.reset(trial_seeds(seed, batch))
         self.pos = ref.pos.copy()
-        # the arrival points exactly as BatchGame._spawn computes them
+        # the entry points exactly as BatchGame.reset computes them
         th = ref.arrivals
         self.spawn = np.stack((params.r_out * np.cos(th), params.r_out * np.sin(th)), axis=-1)
         self.eng = np.zeros(batch, dtype=np.int64)
