@@ -51,14 +51,18 @@ def _timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
 
 
 def _rounds_row(
-    name: str, values: list[float], unit: str, goal: str, cpu: list[float] | None = None
+    name: str,
+    values: list[float],
+    unit: str,
+    goal: str,
+    cpu: list[float] | None = None,
+    **extra: Any,
 ) -> Row:
     """A figure measured in several rounds: the median, with every round kept (and the
     median CPU rate, for rates)."""
-    extra: dict[str, Any] = {"rounds": values}
     if cpu is not None:
         extra["cpu_rate"] = statistics.median(cpu)
-    return _row(name, statistics.median(values), unit, goal, **extra)
+    return _row(name, statistics.median(values), unit, goal, rounds=values, **extra)
 
 
 # ---------------------------------------------------------------- environments
@@ -189,12 +193,11 @@ def bench_core(quick: bool) -> list[Row]:
         )
         if refs:
             rows.append(
-                _row(
+                _rounds_row(
                     f"numba loop of the same step (reference), batch {b}, env-steps/s",
-                    statistics.median(refs),
+                    refs,
                     "steps/s",
                     "reference",
-                    rounds=refs,
                     max_position_difference_from_core=diff,
                 )
             )
@@ -248,13 +251,16 @@ def bench_evaluator(quick: bool) -> list[Row]:
         res = results[workers]
         wall = statistics.median(walls[workers])
         label = "1 process" if workers == 1 else f"{res.workers} worker processes"
-        row = _rounds_row(
-            f"evaluator analytic vs analytic, {trials} x {arrivals}, {label}, wall time",
-            walls[workers],
-            "s",
-            "< 10 s" if not quick and workers != 1 else "",
+        rows.append(
+            _rounds_row(
+                f"evaluator analytic vs analytic, {trials} x {arrivals}, {label}, wall time",
+                walls[workers],
+                "s",
+                "< 10 s" if not quick and workers != 1 else "",
+                capture_pct=res.summary()[0],
+                workers=res.workers,
+            )
         )
-        rows.append({**row, "capture_pct": res.summary()[0], "workers": res.workers})
         rows.append(
             _row(
                 f"evaluator analytic vs analytic, {label}, env-steps/s (median round)",
