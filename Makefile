@@ -1,23 +1,35 @@
 # Two entry points (see README): `make demo` runs the main job, `make test` the tests.
-# Both create .venv on first use and install everything the project needs.
+# Both create .venv on first use and install everything the project needs, at the
+# versions of the lock (requirements/dev.lock), so a fresh machine gets exactly the
+# versions the suite passed with.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements/dev.lock
+TORCH := requirements/torch-cpu.txt
+UV_VERSION := 0.13.15
+# the pinned CPU build of torch (the one line of $(TORCH) that is not a comment)
+TORCH_PIN = $(shell grep -v '^\#' $(TORCH))
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench lock test-latest clean
 
 setup: $(STAMP)
 
 # The CPU build of torch goes in first: it lies on this machine's disk
-# (/opt/wheels) and satisfies the `train` extra's range, so pip downloads no CUDA
-# build. Elsewhere the same version comes from PyTorch's CPU index.
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	-$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/pip install -q "torch==2.13.0+cpu" || \
-	  $(BIN)/pip install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
-	$(BIN)/pip install -q -e ".[all]"
+# (/opt/wheels) and satisfies the lock, so pip downloads no CUDA build. Elsewhere
+# the same version comes from PyTorch's CPU index. Then the project, every
+# package constrained (pip -c) to the lock's version.
+define install_into
+	$(PYTHON) -m venv $(1)
+	-$(1)/bin/python -m pip install -q --upgrade pip
+	$(1)/bin/pip install -q $(2) "$(TORCH_PIN)" || \
+	  $(1)/bin/pip install -q $(2) "$(TORCH_PIN)" --index-url https://download.pytorch.org/whl/cpu
+	$(1)/bin/pip install -q $(2) -e ".[all]"
+endef
+
+$(STAMP): pyproject.toml $(LOCK) $(TORCH)
+	$(call install_into,$(VENV),-c $(LOCK))
 	touch $(STAMP)
 
 # the paper's experiments at 30 trials x 100 arrivals per run (under 2 minutes); the full size
@@ -36,5 +48,27 @@ lint: setup
 bench: setup
 	$(BIN)/python scripts/bench.py --json results/bench.json
 
+# Regenerate the lock from pyproject.toml's ranges: the closure of `.[all]` for
+# CPython 3.11 on x86_64 Linux, torch the CPU build from /opt/wheels (or
+# TORCH_WHEELS=DIR). Then `make setup` reinstalls.
+TORCH_WHEELS ?= /opt/wheels
+# uv runs from its own small venv, so a broken lock never stops its own repair.
+lock:
+	test -x .venv-lock/bin/uv || ($(PYTHON) -m venv .venv-lock && \
+	  .venv-lock/bin/pip install -q "uv==$(UV_VERSION)")
+	.venv-lock/bin/uv pip compile pyproject.toml --extra all -c $(TORCH) \
+	  --find-links $(TORCH_WHEELS) --python-version 3.11 \
+	  --python-platform x86_64-manylinux_2_28 --annotation-style line \
+	  --custom-compile-command "make lock" -o $(LOCK)
+
+# The suite against the newest releases the ranges admit, in a separate venv
+# without the lock: drift seen on purpose, not by surprise on a fresh machine.
+test-latest:
+	rm -rf .venv-latest
+	$(call install_into,.venv-latest,)
+	.venv-latest/bin/pip freeze --exclude-editable > .venv-latest/versions.txt
+	.venv-latest/bin/ruff check .
+	.venv-latest/bin/python -m pytest -q -n 2 -p no:cacheprovider
+
 clean:
-	rm -rf $(VENV) results build *.egg-info
+	rm -rf $(VENV) .venv-latest .venv-lock results build *.egg-info

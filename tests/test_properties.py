@@ -33,7 +33,13 @@ params_st = st.builds(
 # any finite float32, with the extremes the env must survive drawn often
 f32 = st.one_of(
     st.floats(width=32, allow_nan=False, allow_infinity=False),
-    st.sampled_from([1e30, -1e30, 3.4e38, -3.4e38, 1e-45, -1e-45, 1e-40, 0.0, -0.0, 1.0]),
+    # as float32 values: hypothesis rejects a Python float that float32 cannot hold exactly
+    st.sampled_from(
+        [
+            np.float32(v)
+            for v in (1e30, -1e30, 3.4e38, -3.4e38, 1e-45, -1e-45, 1e-40, 0.0, -0.0, 1.0)
+        ]
+    ),
 )
 actions_st = arrays(np.float32, st.tuples(st.integers(1, 40), st.just(2), st.just(2)), elements=f32)
 
