@@ -62,6 +62,12 @@ class AnalyticDefender(Policy):
     (capture within ``epsilon`` of the AC); defaults to ``capture_radius / 5``.
     ``planning_time_s`` accumulates the time spent planning, ``plans`` the
     arrivals planned.
+
+    ``closed_loop``: re-aim the approach from the observed positions at every step
+    (default: only when the attacker strays from its predicted radial path). The
+    labeller for imitation (DAgger): another policy's states drift from the plan,
+    and an open-loop approach would never correct them. On its own trajectories
+    the approach is the same straight line, up to rounding.
     """
 
     roles: ClassVar[tuple[str, ...]] = ("defender",)
@@ -73,8 +79,10 @@ class AnalyticDefender(Policy):
         role: str = "defender",
         mode: str = "simplified",
         epsilon: float | None = None,
+        closed_loop: bool = False,
     ) -> None:
         super().__init__(params, role)
+        self.closed_loop = bool(closed_loop)
         if mode not in ("simplified", "full"):
             raise ValueError(f"mode must be 'simplified' or 'full', got {mode!r}")
         self.mode = mode
@@ -208,7 +216,8 @@ class AnalyticDefender(Policy):
                 p, xd0, ta0, refine=False, tau_step=p.dt, capture_points=False, **kw
             )
         else:
-            res = stackelberg_full(p, xd0, ta0, tau_step=p.dt)
+            # the same premise and slack as the simplified set, which it includes
+            res = stackelberg_full(p, xd0, ta0, tau_step=p.dt, **kw)
         ok, theta, x_eng = res.capturable, res.theta, res.x_eng
         k_eng = np.maximum(np.rint(res.tau / p.dt).astype(np.int64), 1)
         self.planning_time_s += time.perf_counter() - t0
@@ -242,6 +251,8 @@ class AnalyticDefender(Policy):
         pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0
         off = xa - pred
         redo = dot2(off, off) > (1e-5 * p.r_out) ** 2
+        if self.closed_loop:
+            redo[:] = True
         if p.phi > np.pi / 2:  # (only a non-convex cone has paths through the centre)
             redo |= self.via_centre
         redo &= approach
@@ -317,4 +328,4 @@ class AnalyticDefender(Policy):
         return 1000.0 * self.planning_time_s / max(self.plans, 1)
 
     def describe(self) -> dict[str, Any]:
-        return {"mode": self.mode, "epsilon": self.epsilon}
+        return {"mode": self.mode, "epsilon": self.epsilon, "closed_loop": self.closed_loop}
