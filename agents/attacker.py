@@ -49,16 +49,33 @@ class AnalyticAttacker(Policy):
     ``tol``: how far the AC must cross the target or the outer arc to count, a
     guard against reading a tangent circle as crossing because of float32
     observations (default ``1e-6 * (r0 + rho_t)``).
+
+    ``capture_aware`` (default off: the paper's rule): breach or evade only where the
+    attacker wins the race to its goal point by more than the capture radius,
+    ``|g - x_D| - |g - x_A| / nu > capture_radius``. The paper's AC is the boundary
+    of a race to a *point*; with a capture radius the defender catches an attacker
+    that wins that race by less, and a defender that parks just inside the target
+    (so the first AC the attacker sees crosses the target by a hair) catches the
+    paper's attacker on its way to the breach point nearly every time (see
+    docs/training.md, "Best responses"). Where the margin is too small the
+    attacker plays as if the AC did not reach the target (or the arc).
     """
 
     roles: ClassVar[tuple[str, ...]] = ("attacker",)
     name: ClassVar[str] = "analytic"
 
     def __init__(
-        self, params: GameParams, role: str = "attacker", tol: float | None = None
+        self,
+        params: GameParams,
+        role: str = "attacker",
+        tol: float | None = None,
+        capture_aware: bool = False,
     ) -> None:
         super().__init__(params, role)
         self.tol = 1e-6 * params.r_out if tol is None else float(tol)
+        self.capture_aware = bool(capture_aware)
+        if self.capture_aware:
+            self.name = "analytic-aware"  # type: ignore[misc]
         self._steps_per_unit_time = params.max_engagement_time / params.dt
         self._table = capture_table(params)  # capture points of the tangent ACs
         warn_once(params, "AnalyticAttacker")
@@ -75,6 +92,9 @@ class AnalyticAttacker(Policy):
         self.k_near = np.full(batch_size, np.inf)
         self.log_mode = np.full((batch_size, n), -1, dtype=np.int8)
         self.log_goal = np.zeros((batch_size, n, 2))
+
+    def describe(self) -> dict[str, object]:
+        return {"tol": self.tol, "capture_aware": self.capture_aware}
 
     def engagement_log(self) -> dict[str, np.ndarray]:
         """Per (row, engagement): ``mode`` chosen at sensing (-1: never sensed; else an
@@ -129,9 +149,16 @@ class AnalyticAttacker(Policy):
         else:
             no = np.zeros(len(rows), dtype=bool)
             breach = distance_to_target(p, c) < r - self.tol if maybe_breach else no
+            if self.capture_aware and np.count_nonzero(breach):
+                breach[breach] = self._wins_race(_nearest_target_point(p, c[breach]),
+                                                 xa[breach], xd[breach])
             evade = no
             if maybe_evade:
                 evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
+            if self.capture_aware and np.count_nonzero(evade):
+                # the race is to the arc itself, not to the aim point beyond it
+                arc = _nearest_outer_point(p, c[evade]) * (p.r_out / (p.r_out + p.rho_a))
+                evade[evade] = self._wins_race(arc, xa[evade], xd[evade])
             capture = ~breach & ~evade
             goal = np.zeros((len(rows), 2))
             if np.count_nonzero(breach):
@@ -153,6 +180,12 @@ class AnalyticAttacker(Policy):
         self.k_near[rows] = np.where(mode == CAPTURE, k_near, np.inf)
         self.log_mode[rows, eng] = mode
         self.log_goal[rows, eng] = goal
+
+    def _wins_race(self, goal: np.ndarray, xa: np.ndarray, xd: np.ndarray) -> np.ndarray:
+        """Rows whose attacker reaches ``goal`` ahead of the defender's capture disc."""
+        ga, gd = goal - xa, goal - xd
+        lead = np.sqrt(dot2(gd, gd)) - np.sqrt(dot2(ga, ga)) / self.params.nu
+        return lead > self.params.capture_radius
 
     def _capture_points(self, c: np.ndarray, r: np.ndarray, cn: np.ndarray) -> np.ndarray:
         """eq. capture_point for each AC (centre ``c`` at distance ``cn`` from the apex,

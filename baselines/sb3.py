@@ -9,9 +9,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from cone_env.gym_env import radial_until_sensed
 from cone_env.params import GameParams
-from cone_env.policy import ROLES, Policy
+from cone_env.policy import ROLES, Policy, radial_until_sensed
 
 __all__ = ["SB3Policy", "load_model"]
 

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 from cone_env import __version__
 from cone_env.params import GameParams
-from cone_env.policy import POLICY_NAMES
+from cone_env.registry import POLICY_NAMES
 
 if TYPE_CHECKING:
     from cone_env.experiments import PaperRun
@@ -182,14 +182,17 @@ def _quiet(p: argparse.ArgumentParser) -> None:
 
 
 ROLE_POLICIES: dict[str, tuple[str, ...]] = {
-    "defender": ("analytic", "analytic-full", "pure-pursuit", "center", "random"),
-    "attacker": ("analytic", "pure-evader", "radial", "random"),
+    "defender": ("analytic", "analytic-full", "learned", "pure-pursuit", "center", "random"),
+    "attacker": ("analytic", "analytic-aware", "learned", "pure-evader", "radial", "random"),
 }
 """The names of ``POLICY_NAMES`` that can play each role (listed in the help)."""
 
 
 def _policy_help(role: str) -> str:
-    return f"{role} policy: {', '.join(ROLE_POLICIES[role])}, or an SB3 model file (.zip)"
+    return (
+        f"{role} policy: {', '.join(ROLE_POLICIES[role])}, or a model file "
+        "(.npz policy file, or an SB3 .zip)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -209,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
             + ", ".join(POLICY_NAMES[:4])
             + ",\n  "
             + ", ".join(POLICY_NAMES[4:])
-            + ", or the path of an SB3 model file (.zip).\n"
+            + ",\n  or the path of a model file (.npz policy file, or an SB3 .zip).\n"
             "Defaults: the paper's parameters (r0=6, rho_a=1, rho_t=8, nu=0.85, Phi=60deg),\n"
             "--trials 100 --attackers 200 --seed 0. Exit status 2 on bad input."
         ),
@@ -384,7 +387,7 @@ def _progress(args: argparse.Namespace) -> bool:
 
 
 def _make_policies(defender: str, attacker: str, params: GameParams) -> tuple[Any, Any]:
-    from cone_env.policy import make_policy
+    from cone_env.registry import make_policy
 
     out = []
     for spec, role in ((defender, "defender"), (attacker, "attacker")):

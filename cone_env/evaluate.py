@@ -24,13 +24,17 @@ from cone_env import __version__
 from cone_env._progress import NoBar, progress_bar
 from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.params import GameParams
-from cone_env.policy import Policy, make_policy, policy_seeds
+from cone_env.policy import Policy, policy_seeds
+from cone_env.registry import make_policy
 
 __all__ = [
+    "PHASES",
     "EvalResult",
     "diagnostics",
     "evaluate",
     "mean_ci95",
+    "phase_diagnostics",
+    "phase_row",
     "resolve_workers",
     "t_quantile_975",
 ]
@@ -399,3 +403,45 @@ def diagnostics(result: EvalResult) -> dict[str, Any]:
             name: int((modes == i).sum()) for i, name in enumerate(MODE_NAMES) if i > 0
         } | {"never_sensed": int((modes < 0).sum())}
     return out
+
+
+def phase_diagnostics(result: EvalResult) -> dict[str, float]:
+    """Where any defender loses engagements, read from the analytic attacker's log.
+
+    Shares of all engagements: ``never_sensed`` (the attacker never sensed the
+    defender: the approach failed, the attacker went straight in), ``sensed_breach`` /
+    ``sensed_evade`` (sensed where the Apollonius circle let the attacker win: the
+    approach ended in a bad place), ``sensed_capture`` (sensed where capture was
+    certain) and ``capture_lost`` (of those, the ones not captured: the pursuit
+    failed). ``ValueError`` unless the attacker keeps a decision log.
+    """
+    log = result.policy_logs.get("attacker")
+    if log is None or "mode" not in log:
+        raise ValueError("phase diagnostics need an attacker that logs its decisions (analytic)")
+    from agents.attacker import BREACH, CAPTURE, EVADE
+
+    mode = log["mode"]
+    captured = result.outcomes == Event.CAPTURE
+    n = mode.size
+    sensed_capture = mode == CAPTURE
+    return {
+        "never_sensed": float((mode < 0).sum()) / n,
+        "sensed_breach": float((mode == BREACH).sum()) / n,
+        "sensed_evade": float((mode == EVADE).sum()) / n,
+        "sensed_capture": float(sensed_capture.sum()) / n,
+        "capture_lost": float((sensed_capture & ~captured).sum())
+        / max(int(sensed_capture.sum()), 1),
+    }
+
+
+PHASES = ("never_sensed", "sensed_breach", "sensed_evade", "sensed_capture", "capture_lost")
+"""The keys of :func:`phase_diagnostics`, in the order of :func:`phase_row`."""
+
+
+def phase_row(result: EvalResult) -> list[float | str]:
+    """:func:`phase_diagnostics` as a row of a CSV log, blank when the attacker keeps no log."""
+    try:
+        ph = phase_diagnostics(result)
+    except ValueError:
+        return [""] * len(PHASES)
+    return [ph[k] for k in PHASES]

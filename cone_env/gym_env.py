@@ -28,9 +28,10 @@ import numpy as np
 from gymnasium import spaces
 
 from cone_env.core import EVENT_NAMES, OBS_DIM, BatchGame, StepResult, obs_bounds
-from cone_env.geometry import dot2, unit_rows
+from cone_env.geometry import dot2
 from cone_env.params import GameParams
-from cone_env.policy import ROLES, Policy, make_policy, policy_seeds
+from cone_env.policy import ROLES, Policy, policy_seeds, radial_until_sensed
+from cone_env.registry import make_policy
 
 __all__ = [
     "ROLE_OPTIONS",
@@ -42,20 +43,6 @@ __all__ = [
     "radial_until_sensed",
     "register_envs",
 ]
-
-
-def radial_until_sensed(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Attacker commands with every row that does not sense the defender (obs column 4)
-    replaced by full speed toward the target centre: the paper's rule for an attacker
-    without information (Section II-B, "moves radially toward the target center until
-    they sense the defender"). ``obs``: (n, 7) attacker observations; ``actions``: (n, 2)."""
-    obs = np.asarray(obs, dtype=np.float64)
-    out = np.array(actions, dtype=np.float64).reshape(len(obs), 2)
-    blind = obs[:, 4] < 0.5
-    if blind.any():
-        own = obs[blind, 0:2]
-        out[blind] = -unit_rows(own)
-    return out
 
 
 ROLE_OPTIONS = (

@@ -4,32 +4,30 @@ A policy maps a batch of its own role's observations ``(n, 7)`` to velocity
 commands ``(n, 2)``. It is told the batch size and per-row seeds at ``reset``;
 it sees nothing but its observations and the public :class:`GameParams`.
 
-``make_policy(spec, role, params)`` builds one from a name (``analytic``,
-``analytic-full``, ``pure-pursuit``, ``pure-evader``, ``radial``, ``random``,
-``center``) or the path of a Stable-Baselines3 model file.
+Names and model files become policies in :mod:`cone_env.registry`, the layer
+above the policies (``make_policy``).
 """
 
 from __future__ import annotations
 
 import abc
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
+from cone_env.geometry import unit_rows
 from cone_env.params import GameParams
 
 __all__ = [
-    "POLICY_NAMES",
     "ROLES",
     "ObsView",
     "Policy",
     "SB3Adapter",
     "engagement_index",
-    "make_policy",
     "policy_seeds",
+    "radial_until_sensed",
 ]
 
 ROLES = ("defender", "attacker")
@@ -157,73 +155,15 @@ class SB3Adapter:
         return (actions[0] if single else actions), state
 
 
-POLICY_NAMES = (
-    "analytic",
-    "analytic-full",
-    "pure-pursuit",
-    "pure-evader",
-    "radial",
-    "random",
-    "center",
-)
-
-
-def _registry() -> dict[str, Callable[[GameParams, str], Policy]]:
-    # imported here: agents and baselines import cone_env
-    from baselines import (
-        CenterDefender,
-        PureEvaderAttacker,
-        PurePursuitDefender,
-        RadialAttacker,
-        RandomPolicy,
-    )
-
-    def analytic(params: GameParams, role: str) -> Policy:
-        from agents import AnalyticAttacker, AnalyticDefender
-
-        cls = AnalyticDefender if role == "defender" else AnalyticAttacker
-        return cls(params, role)
-
-    def analytic_full(params: GameParams, role: str) -> Policy:
-        from agents import AnalyticDefender
-
-        if role != "defender":
-            raise ValueError("policy 'analytic-full' plays defender, not attacker")
-        return AnalyticDefender(params, role, mode="full")
-
-    return {
-        "analytic": analytic,
-        "analytic-full": analytic_full,
-        "pure-pursuit": PurePursuitDefender,
-        "pure-evader": PureEvaderAttacker,
-        "radial": RadialAttacker,
-        "random": RandomPolicy,
-        "center": CenterDefender,
-    }
-
-
-def make_policy(spec: str | Path | Policy, role: str, params: GameParams) -> Policy:
-    """A policy from a name in ``POLICY_NAMES``, an SB3 model path, or a Policy."""
-    if isinstance(spec, Policy):
-        if spec.role != role:
-            raise ValueError(f"policy {spec.name!r} plays {spec.role}, not {role}")
-        return spec
-    if role not in ROLES:
-        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
-    if not isinstance(spec, (str, Path)):
-        raise ValueError(
-            f"policy must be a name ({', '.join(POLICY_NAMES)}), the path of an SB3 model "
-            f"or a Policy, got {spec!r}"
-        )
-    spec = str(spec)
-    reg = _registry()
-    if spec in reg:
-        return reg[spec](params, role)
-    if spec.endswith(".zip") or Path(spec).exists():
-        from baselines.sb3 import SB3Policy
-
-        return SB3Policy.load(spec, params, role)
-    raise ValueError(
-        f"unknown policy {spec!r}: expected one of {', '.join(POLICY_NAMES)} "
-        "or the path of an SB3 model (.zip)"
-    )
+def radial_until_sensed(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Attacker commands with every row that does not sense the defender (obs column 4)
+    replaced by full speed toward the target centre: the paper's rule for an attacker
+    without information (Section II-B, "moves radially toward the target center until
+    they sense the defender"). ``obs``: (n, 7) attacker observations; ``actions``: (n, 2)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    out = np.array(actions, dtype=np.float64).reshape(len(obs), 2)
+    blind = obs[:, 4] < 0.5
+    if blind.any():
+        own = obs[blind, 0:2]
+        out[blind] = -unit_rows(own)
+    return out

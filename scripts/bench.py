@@ -228,7 +228,7 @@ def _numba_reference(p: GameParams) -> tuple[Any, float]:
 # ------------------------------------------------------------------- evaluator
 def bench_evaluator(quick: bool) -> list[Row]:
     from cone_env.evaluate import evaluate
-    from cone_env.policy import make_policy
+    from cone_env.registry import make_policy
 
     rows = []
     trials, arrivals = (100, 20) if quick else (100, 200)

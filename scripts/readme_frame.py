@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import cone_env
-from cone_env.policy import make_policy
+from cone_env.registry import make_policy
 
 
 def main() -> None:

@@ -30,7 +30,8 @@ from agents import AnalyticAttacker, AnalyticDefender
 from cone_env.core import BatchGame, Event
 from cone_env.evaluate import diagnostics, evaluate
 from cone_env.params import GameParams
-from cone_env.policy import Policy, make_policy, policy_seeds
+from cone_env.policy import Policy, policy_seeds
+from cone_env.registry import make_policy
 
 PAPER = GameParams()
 COARSE = {"dt": 0.1, "capture_radius": 0.1}

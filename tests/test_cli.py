@@ -21,7 +21,7 @@ from cone_env.core import Event
 from cone_env.evaluate import evaluate
 from cone_env.figures import atomic_path
 from cone_env.params import GameParams
-from cone_env.policy import POLICY_NAMES, make_policy
+from cone_env.registry import POLICY_NAMES, make_policy
 from cone_env.theory import abstract_monte_carlo, markov_bound_curve, markov_stationary
 from cone_env.theory import p_star as theory_p_star
 from cone_env.theory import q_star as theory_q_star

@@ -21,7 +21,8 @@ import cone_env
 from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.evaluate import EvalResult, evaluate, mean_ci95, resolve_workers, t_quantile_975
 from cone_env.params import GameParams
-from cone_env.policy import Policy, make_policy, policy_seeds
+from cone_env.policy import Policy, policy_seeds
+from cone_env.registry import make_policy
 
 PAPER = GameParams()
 FAST = PAPER.replace(dt=0.1, capture_radius=0.1)

@@ -22,15 +22,8 @@ from baselines import (
 from cone_env.core import OBS_DIM, BatchGame, trial_seeds
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
-from cone_env.policy import (
-    POLICY_NAMES,
-    ROLES,
-    ObsView,
-    Policy,
-    SB3Adapter,
-    make_policy,
-    policy_seeds,
-)
+from cone_env.policy import ROLES, ObsView, Policy, SB3Adapter, policy_seeds
+from cone_env.registry import POLICY_NAMES, make_policy
 
 PAPER = GameParams()
 COARSE = {"dt": 0.1, "capture_radius": 0.1}
@@ -44,6 +37,8 @@ PLAYS = {
     "radial": ("attacker",),
     "random": ("defender", "attacker"),
     "center": ("defender",),
+    "learned": ("defender", "attacker"),
+    "analytic-aware": ("attacker",),
 }
 
 

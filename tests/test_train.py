@@ -19,7 +19,7 @@ import yaml
 
 from baselines.sb3 import SB3Policy, load_model
 from cone_env.params import GameParams
-from cone_env.policy import make_policy
+from cone_env.registry import make_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 

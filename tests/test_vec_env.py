@@ -10,8 +10,8 @@ from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonitor
 
 import cone_env  # noqa: F401  (registers the Gymnasium IDs)
-from cone_env.gym_env import radial_until_sensed
 from cone_env.params import GameParams
+from cone_env.policy import radial_until_sensed
 from cone_env.vec_env import ConeVecEnv
 
 ENV_IDS = {"defender": "cone_env/Defender-v0", "attacker": "cone_env/Attacker-v0"}
