@@ -76,7 +76,9 @@ def _int_at_least(low: int, what: str) -> Callable[[str], int]:
     return parse
 
 
-_positive_int = _int_at_least(1, "an integer >= 1")
+positive_int = _int_at_least(1, "an integer >= 1")
+"""argparse type for counts (the training scripts use it too)."""
+_positive_int = positive_int
 
 
 _worker_count = _int_at_least(1, "an integer >= 1 or 'auto'")

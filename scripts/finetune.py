@@ -58,6 +58,7 @@ from baselines.policy_file import (
     read_policy_file,
     save_policy_file,
 )
+from cone_env.cli import positive_int
 from cone_env.evaluate import PHASES, evaluate, phase_row
 from cone_env.params import GameParams
 from cone_env.vec_env import ConeVecEnv
@@ -285,19 +286,19 @@ def make_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--init-from", required=True, help="MLP policy file (.npz)")
     ap.add_argument("--opponent", default="analytic")
-    ap.add_argument("--timesteps", type=int, default=2_000_000)
+    ap.add_argument("--timesteps", type=positive_int, default=2_000_000)
     ap.add_argument("--warmup-steps", type=int, default=200_000)
     ap.add_argument("--kl-coef", type=float, default=0.1)
     ap.add_argument("--log-std", type=float, default=-2.5)
-    ap.add_argument("--n-envs", type=int, default=64)
-    ap.add_argument("--train-attackers", type=int, default=10)
+    ap.add_argument("--n-envs", type=positive_int, default=64)
+    ap.add_argument("--train-attackers", type=positive_int, default=10)
     ap.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--eval-freq", type=int, default=250_000)
-    ap.add_argument("--eval-trials", type=int, default=20)
-    ap.add_argument("--eval-attackers", type=int, default=200)
+    ap.add_argument("--eval-freq", type=positive_int, default=250_000)
+    ap.add_argument("--eval-trials", type=positive_int, default=20)
+    ap.add_argument("--eval-attackers", type=positive_int, default=200)
     ap.add_argument("--eval-seed", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=positive_int, default=1)
     ap.add_argument("--out", required=True)
     return ap
 
@@ -312,10 +313,6 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         k, v = item.split("=", 1)
         pairs.append((k, _value(v)))
     args.hp = pairs
-    for name in ("timesteps", "n_envs", "train_attackers", "eval_freq", "eval_trials",
-                 "eval_attackers", "threads"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.warmup_steps < 0 or args.kl_coef < 0:
         raise ValueError("--warmup-steps and --kl-coef must be >= 0")
     return FineTune(args, argv).train()

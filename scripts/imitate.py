@@ -42,6 +42,7 @@ import torch
 from torch import nn
 
 from baselines.policy_file import FEATURE_SETS, Featurizer, MLPPolicy, save_policy_file
+from cone_env.cli import positive_int
 from cone_env.evaluate import PHASES, evaluate, phase_row
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, radial_until_sensed
@@ -237,22 +238,22 @@ def make_parser() -> argparse.ArgumentParser:
     ap.add_argument("--algo", choices=("bc", "dagger"), default="dagger")
     ap.add_argument("--expert", default="analytic", help="policy spec of the labeller")
     ap.add_argument("--opponent", default="analytic", help="policy spec of the other role")
-    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--rounds", type=positive_int, default=8)
     ap.add_argument("--beta", type=float, default=0.5, help="expert share in round i: beta**i")
-    ap.add_argument("--n-envs", type=int, default=256)
-    ap.add_argument("--steps-per-round", type=int, default=1000)
-    ap.add_argument("--train-attackers", type=int, default=10)
+    ap.add_argument("--n-envs", type=positive_int, default=256)
+    ap.add_argument("--steps-per-round", type=positive_int, default=1000)
+    ap.add_argument("--train-attackers", type=positive_int, default=10)
     ap.add_argument("--features", choices=FEATURE_SETS, default="memory")
     ap.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--batch", type=int, default=4096)
-    ap.add_argument("--epochs", type=int, default=3)
-    ap.add_argument("--epochs-first", type=int, default=10)
-    ap.add_argument("--eval-trials", type=int, default=20)
-    ap.add_argument("--eval-attackers", type=int, default=200)
+    ap.add_argument("--batch", type=positive_int, default=4096)
+    ap.add_argument("--epochs", type=positive_int, default=3)
+    ap.add_argument("--epochs-first", type=positive_int, default=10)
+    ap.add_argument("--eval-trials", type=positive_int, default=20)
+    ap.add_argument("--eval-attackers", type=positive_int, default=200)
     ap.add_argument("--eval-seed", type=int, default=1, help="selection seeds (report on 0)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=positive_int, default=1)
     ap.add_argument("--out", required=True)
     return ap
 
@@ -260,10 +261,6 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = make_parser().parse_args(argv)
-    for name in ("rounds", "n_envs", "steps_per_round", "train_attackers", "epochs", "batch",
-                 "eval_trials", "eval_attackers", "threads"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if not 0.0 <= args.beta <= 1.0:
         raise ValueError(f"--beta must be in [0, 1], got {args.beta}")
     return imitate(args, argv)

@@ -29,6 +29,7 @@ import numpy as np
 
 from baselines.parametric import FAMILIES, make_parametric
 from baselines.policy_file import save_policy_file
+from cone_env.cli import positive_int
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.policy import ROLES
@@ -125,14 +126,14 @@ def make_parser() -> argparse.ArgumentParser:
     ap.add_argument("--role", choices=ROLES, default="defender")
     ap.add_argument("--family", choices=sorted(FAMILIES), default="intercept")
     ap.add_argument("--opponent", default="analytic")
-    ap.add_argument("--generations", type=int, default=30)
-    ap.add_argument("--popsize", type=int, default=10)
+    ap.add_argument("--generations", type=positive_int, default=30)
+    ap.add_argument("--popsize", type=positive_int, default=10)
     ap.add_argument("--sigma0", type=float, default=None, help="default: the family's")
-    ap.add_argument("--trials", type=int, default=10)
-    ap.add_argument("--attackers", type=int, default=100)
+    ap.add_argument("--trials", type=positive_int, default=10)
+    ap.add_argument("--attackers", type=positive_int, default=100)
     ap.add_argument("--seed", type=int, default=1000, help="seeds of the search's games")
     ap.add_argument("--check-seed", type=int, default=2000, help="seeds of the final check")
-    ap.add_argument("--check-trials", type=int, default=20)
+    ap.add_argument("--check-trials", type=positive_int, default=20)
     ap.add_argument("--out", required=True)
     return ap
 
@@ -140,9 +141,6 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = make_parser().parse_args(argv)
-    for name in ("generations", "popsize", "trials", "attackers", "check_trials"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
     return search(args, argv)
 
 
