@@ -117,7 +117,8 @@ def table(rows: list[dict[str, Any]], command: str) -> str:
     out = [
         f"`{command}` (paper parameters, the same seeds for every row; 95% Student-t "
         "intervals over trials; exploitability: the paired per-trial difference with the "
-        "analytic pair, positive when the challenger beats the analytic policy of its role).",
+        "analytic pairing the challenger deviates from, positive when it beats the analytic "
+        "policy of its role).",
         "",
         "| row | method | capture % | 95% CI | captures | breaches | evasions | timeouts "
         "| exploitability [pts] | 95% CI |",
@@ -151,10 +152,22 @@ def plot_curves(out: Path) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    curves = sorted((MODELS / "curves").glob("*_dagger.csv")) + sorted(
-        (MODELS / "curves").glob("*_cma.csv"))
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for role, ax in zip(("defender", "attacker"), axes, strict=True):
+    folder = MODELS / "curves"
+    curves = sorted(folder.glob("*_dagger.csv")) + sorted(folder.glob("*_cma*.csv"))
+    tuned = sorted(folder.glob("*_ft.csv"))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    for f in tuned:
+        with f.open() as fh:
+            data = list(csv.DictReader(fh))
+        x = [int(d["timesteps"]) / 1e6 for d in data]
+        axes[2].fill_between(x, [float(d["ci_low"]) for d in data],
+                             [float(d["ci_high"]) for d in data], alpha=0.2)
+        axes[2].plot(x, [float(d["capture_pct"]) for d in data], marker="o", label=f.stem)
+    axes[2].set_title("PPO fine-tuning from DAgger (x: million steps)")
+    axes[2].set_ylabel("capture %")
+    axes[2].grid(alpha=0.3)
+    axes[2].legend(fontsize=7)
+    for role, ax in zip(("defender", "attacker"), axes[:2], strict=True):
         for f in curves:
             if not f.name.startswith(role):
                 continue
@@ -182,7 +195,7 @@ def plot_curves(out: Path) -> list[str]:
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
-    return [f.name for f in curves]
+    return [f.name for f in curves + tuned]
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:

@@ -338,3 +338,29 @@ def test_phase_diagnostics_split_every_engagement() -> None:
     assert phase_row(blind) == [""] * len(PHASES)
     with pytest.raises(ValueError, match="decision"):
         phase_diagnostics(blind)
+
+
+def test_challenger_table_pairs_each_challenger_with_its_reference(tmp_path: Path) -> None:
+    report = _script("challengers")
+    out = report.main(["--trials", "2", "--attackers", "3", "--workers", "1", "--no-docs",
+                       "--json", str(tmp_path / "c.json")])
+    rows = {(r["defender"], r["attacker"]): r for r in out["rows"]}
+    base = np.array(rows[("analytic", "analytic")]["per_trial_capture_pct"])
+    for (d, a), r in rows.items():
+        ref = report._reference(d, a)
+        if ref is None:
+            assert "exploitability" not in r
+            continue
+        role, pair = ref
+        mine = np.array(r["per_trial_capture_pct"])
+        other = np.array(rows[pair]["per_trial_capture_pct"])
+        diff = mine - other if role == "defender" else other - mine
+        assert r["exploitability"] == pytest.approx(diff.mean())
+    # every committed model of the table loads and plays
+    assert len(rows) == len(report.ROWS)
+    assert base.shape == (2,)
+    doc = tmp_path / "d.md"
+    doc.write_text(f"a\n{report.START}\nold\n{report.END}\nb\n")
+    assert report.put_between_markers(doc, "new")
+    assert doc.read_text() == f"a\n{report.START}\nnew\n{report.END}\nb\n"
+    assert not report.put_between_markers(tmp_path / "c.json", "x")
