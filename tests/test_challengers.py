@@ -275,8 +275,12 @@ def test_cma_search_writes_a_parametric_policy_file(tmp_path: Path) -> None:
 @pytest.mark.parametrize("role", ["defender", "attacker"])
 def test_learned_resolves_from_any_directory(tmp_path: Path, role: str) -> None:
     assert learned_model_path(role).is_file()
+    view = "Attacker" if role == "defender" else "Defender"  # the learned one is the opponent
     code = (
+        "import gymnasium as gym, cone_env;"
         "from cone_env.registry import make_policy; from cone_env.params import GameParams;"
+        f"e = gym.make('cone_env/{view}-v0', opponent='learned', num_attackers=2);"
+        "e.reset(seed=0); e.step(e.action_space.sample());"
         f"p = make_policy('learned', {role!r}, GameParams()); print(type(p).__name__)"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
