@@ -61,7 +61,7 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
 
 import cone_env  # noqa: E402
 from baselines.sb3 import SB3Policy  # noqa: E402
-from cone_env.evaluate import evaluate  # noqa: E402
+from cone_env.evaluate import PHASES, evaluate, phase_row  # noqa: E402
 from cone_env.params import GameParams  # noqa: E402
 from cone_env.vec_env import ConeVecEnv  # noqa: E402
 
@@ -240,6 +240,7 @@ class CaptureEvalCallback(BaseCallback):
         "attackers",
         "train_wall_s",
         "eval_wall_s",
+        *PHASES,
     )
 
     def __init__(
@@ -310,6 +311,7 @@ class CaptureEvalCallback(BaseCallback):
             "attackers": res.attackers,
             "train_wall_s": round(time.perf_counter() - self._t0 - self._eval_s, 2),
             "eval_wall_s": round(wall, 2),
+            **dict(zip(PHASES, phase_row(res), strict=True)),
         }
         self.rows.append(row)
         new = not self.csv_path.exists()
@@ -424,8 +426,23 @@ def train(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
         print(f"resuming from {path} at step {model.num_timesteps}", flush=True)
     elif args.init_from:
         # a new run (its own step count) that starts from another run's weights and
-        # hyperparameters, e.g. the next stage of a curriculum over game parameters
-        model = algo_cls.load(args.init_from, env=env, device="cpu", tensorboard_log=tb)
+        # hyperparameters, e.g. the next stage of a curriculum over game parameters;
+        # the --hp given on this command line override the start's (SB3's load sets
+        # them before it rebuilds the schedules and the rollout buffer)
+        overrides: dict[str, Any] = {}
+        for k, v in _pairs(args.hp, "--hp"):
+            _set_dotted(overrides, k, v)
+        overrides = _resolve_hp(overrides)
+        arch = overrides.pop("policy_kwargs", {})
+        model = algo_cls.load(
+            args.init_from, env=env, device="cpu", tensorboard_log=tb, **overrides
+        )
+        changed = {k for k, v in arch.items() if model.policy_kwargs.get(k) != v}
+        if changed:  # the network is the start model's
+            raise ValueError(
+                f"--init-from: --hp policy_kwargs.{sorted(changed)[0]} differs from the "
+                "start model's, and its network cannot change"
+            )
         prev = getattr(model, "cone_env_meta", None) or {}
         if prev.get("role", args.role) != args.role:
             raise ValueError(f"--init-from {args.init_from}: a {prev['role']} model")

@@ -279,6 +279,22 @@ def test_init_from_starts_a_new_run_from_a_model(defender_run: Path, tmp_path: P
         _run(tmp_path / "wrong", "--init-from", start, role="attacker", steps=64)
 
 
+def test_init_from_honours_hp(defender_run: Path, tmp_path: Path) -> None:
+    start = str(defender_run / "model.zip")
+    before = load_model(start)
+    out = tmp_path / "hp"
+    _run(out, "--init-from", start, "--hp", "learning_rate=0.000123", "--hp", "n_epochs=3",
+         steps=256)
+    after = load_model(out / "model.zip")
+    assert after.learning_rate == pytest.approx(0.000123) != before.learning_rate
+    assert after.n_epochs == 3 != before.n_epochs
+    rows = _rows(out / "evaluations.csv")
+    assert rows and {"never_sensed", "capture_lost"} <= rows[0].keys()  # phases logged
+    with pytest.raises(ValueError, match="policy_kwargs"):
+        _run(tmp_path / "arch", "--init-from", start, "--hp", "policy_kwargs.net_arch=[4]",
+             steps=64)
+
+
 @pytest.mark.parametrize(
     ("name", "role", "radial"),
     [
