@@ -57,6 +57,8 @@ ROWS: list[tuple[str, str, str, str]] = [
     ("attacker: DAgger (MLP, memory features)", "imitation", "analytic",
      M + "attacker_dagger.npz"),
     ("attacker: PPO (radial until sensed, 3M steps)", "RL", "analytic", M + "attacker_ppo.zip"),
+    ("attacker: PPO (radial until sensed, 8M steps)", "RL", "analytic",
+     M + "attacker_ppo_8m.zip"),
     ("pure-evader attacker (paper's baseline)", "baseline", "analytic", "pure-evader"),
     ("analytic vs analytic-aware attacker", "-", "analytic", "analytic-aware"),
     ("defender: CMA-ES (paper-attacker optimum) vs aware", "gradient-free",
