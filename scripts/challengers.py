@@ -156,7 +156,7 @@ def plot_curves(out: Path) -> list[str]:
 
     folder = MODELS / "curves"
     curves = sorted(folder.glob("*_dagger.csv")) + sorted(folder.glob("*_cma*.csv"))
-    tuned = sorted(folder.glob("*_ft.csv"))
+    tuned = sorted(folder.glob("*_ft*.csv"))
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
     for f in tuned:
         with f.open() as fh:
