@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cone_env.geometry import dot2
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, radial_until_sensed
 
@@ -36,6 +37,7 @@ __all__ = [
     "Featurizer",
     "MLPPolicy",
     "features",
+    "layers_from_linear",
     "load_policy_file",
     "read_policy_file",
     "save_policy_file",
@@ -90,7 +92,7 @@ class Featurizer:
             mem[new] = 0.0
             mem[new, 0:2] = o[new, 0:2]
             rel = o[:, 2:4] - o[:, 0:2]
-            close = np.sum(rel * rel, axis=1) * self.params.r_out**2 <= self.params.rho_a**2
+            close = dot2(rel, rel) * self.params.r_out**2 <= self.params.rho_a**2
             first = close & (o[:, 4] > 0.5) & (mem[:, 2] == 0.0)
             mem[first, 2] = 1.0
             mem[first, 3:7] = o[first, 0:4]
@@ -109,12 +111,20 @@ def features(obs: np.ndarray, params: GameParams, feature_set: str) -> np.ndarra
         raise ValueError(f"feature_set must be one of {FEATURE_SETS}, got {feature_set!r}")
     own, other = o[:, 0:2], o[:, 2:4]
     rel = other - own
-    dist = np.sqrt(np.sum(rel * rel, axis=1, keepdims=True))
-    r_own = np.sqrt(np.sum(own * own, axis=1, keepdims=True))
-    r_oth = np.sqrt(np.sum(other * other, axis=1, keepdims=True))
+    dist = np.sqrt(dot2(rel, rel))[:, None]
+    r_own = np.sqrt(dot2(own, own))[:, None]
+    r_oth = np.sqrt(dot2(other, other))[:, None]
     ang_own = np.arctan2(own[:, 1:2], own[:, 0:1]) / params.phi
     ang_oth = np.arctan2(other[:, 1:2], other[:, 0:1]) / params.phi
     return np.concatenate((base, rel, dist, r_own, ang_own, r_oth, ang_oth), axis=1)
+
+
+def layers_from_linear(modules: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+    """MLP layers ``(W, b)`` (``h @ W + b``) from torch ``Linear`` modules, in order."""
+    return [
+        (m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy())
+        for m in modules
+    ]
 
 
 def save_policy_file(path: str | Path, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Path:
@@ -193,8 +203,7 @@ class MLPPolicy(Policy):
 
     def reset(self, batch_size: int, seeds: Any = None) -> None:
         super().reset(batch_size, seeds)
-        if hasattr(self, "featurizer"):
-            self.featurizer.reset(batch_size)
+        self.featurizer.reset(batch_size)
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         h = self.forward(self.featurizer(obs))

@@ -36,8 +36,6 @@ POLICY_NAMES = (
 )
 
 
-
-
 def learned_model_path(role: str) -> Path:
     """The committed model that ``learned`` names for ``role`` (``learned.json``)."""
     import baselines
@@ -77,8 +75,7 @@ def _registry() -> dict[str, Callable[[GameParams, str], Policy]]:
         return AnalyticAttacker(params, role, capture_aware=True)
 
     def learned(params: GameParams, role: str) -> Policy:
-        pol = _from_file(learned_model_path(role), params, role)
-        return pol
+        return _from_file(learned_model_path(role), params, role)
 
     return {
         "analytic": analytic,

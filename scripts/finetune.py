@@ -54,6 +54,7 @@ from torch import nn
 from baselines.policy_file import (
     Featurizer,
     MLPPolicy,
+    layers_from_linear,
     load_policy_file,
     read_policy_file,
     save_policy_file,
@@ -124,6 +125,12 @@ def actor_modules(policy: ActorCriticPolicy) -> list[nn.Module]:
     return [policy.mlp_extractor.policy_net, policy.action_net]
 
 
+def actor_linears(policy: ActorCriticPolicy) -> list[nn.Linear]:
+    """The actor's linear layers in order: the hidden ones, then the action head."""
+    lin = [m for m in policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)]
+    return [*lin, policy.action_net]
+
+
 def set_actor_trainable(policy: ActorCriticPolicy, on: bool) -> None:
     for m in actor_modules(policy):
         for prm in m.parameters():
@@ -133,8 +140,7 @@ def set_actor_trainable(policy: ActorCriticPolicy, on: bool) -> None:
 
 def load_start(policy: ActorCriticPolicy, start: MLPPolicy) -> nn.Sequential:
     """Copy the start's layers into the actor; return a frozen copy of the start."""
-    lin = [m for m in policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)]
-    lin.append(policy.action_net)
+    lin = actor_linears(policy)
     if len(lin) != len(start.layers):
         raise ValueError(f"--hidden must match the start's {len(start.layers) - 1} hidden layers")
     frozen: list[nn.Module] = []
@@ -154,10 +160,7 @@ def load_start(policy: ActorCriticPolicy, start: MLPPolicy) -> nn.Sequential:
 
 
 def export(policy: ActorCriticPolicy, start: MLPPolicy, params: GameParams) -> MLPPolicy:
-    lin = [m for m in policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)]
-    lin.append(policy.action_net)
-    layers = [(m.weight.detach().double().numpy().T.copy(),
-               m.bias.detach().double().numpy().copy()) for m in lin]
+    layers = layers_from_linear(actor_linears(policy))
     return MLPPolicy(params, start.role, layers, start.feat_mean, start.feat_std,
                      start.feature_set, start.radial_until_sensed)
 

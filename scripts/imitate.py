@@ -41,7 +41,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from baselines.policy_file import FEATURE_SETS, Featurizer, MLPPolicy, save_policy_file
+from baselines.policy_file import (
+    FEATURE_SETS,
+    Featurizer,
+    MLPPolicy,
+    layers_from_linear,
+    save_policy_file,
+)
 from cone_env.cli import positive_int
 from cone_env.evaluate import PHASES, evaluate, phase_row
 from cone_env.params import GameParams
@@ -84,11 +90,7 @@ def to_policy(
     net: nn.Sequential, mean: np.ndarray, std: np.ndarray, params: GameParams, role: str,
     feature_set: str, radial: bool,
 ) -> MLPPolicy:
-    lin = [m for m in net if isinstance(m, nn.Linear)]
-    layers = [
-        (m.weight.detach().double().numpy().T.copy(), m.bias.detach().double().numpy().copy())
-        for m in lin
-    ]
+    layers = layers_from_linear(m for m in net if isinstance(m, nn.Linear))
     return MLPPolicy(params, role, layers, mean, std, feature_set, radial)
 
 
