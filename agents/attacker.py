@@ -24,8 +24,8 @@ from collections.abc import Sequence
 from typing import ClassVar
 
 import numpy as np
+from cone_env.agents.defender import warn_once
 
-from agents.defender import warn_once
 from cone_env.geometry import apollonius_circle, dot2, put_rows, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy, engagement_index

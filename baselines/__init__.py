@@ -1,6 +1,6 @@
 """Baseline policies and the loader for SB3-trained challengers."""
 
-from baselines.simple import (
+from cone_env.baselines.simple import (
     CenterDefender,
     PureEvaderAttacker,
     PurePursuitDefender,

@@ -22,8 +22,8 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
+from cone_env.agents.attacker import AnalyticAttacker
 
-from agents.attacker import AnalyticAttacker
 from cone_env.geometry import dot2, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy

@@ -13,7 +13,7 @@ and the other entries are the arrays the kind needs:
   layers, linear output), ``feat_mean``, ``feat_std`` (input standardisation,
   applied to the features named by ``meta["features"]``, see :func:`features`);
 * ``parametric``: ``theta`` (the parameters of ``meta["family"]``, see
-  :mod:`baselines.parametric`).
+  :mod:`cone_env.baselines.parametric`).
 
 ``meta["radial_until_sensed"]`` (attackers) replays the paper's pre-sensing rule
 on top, as the model was trained.
@@ -249,7 +249,7 @@ def load_policy_file(path: str | Path, params: GameParams, role: str) -> Policy:
             str(path),
         )
     elif meta.get("kind") == "parametric":
-        from baselines.parametric import make_parametric
+        from cone_env.baselines.parametric import make_parametric
 
         if "theta" not in arrays:
             raise ValueError(f"{path}: array 'theta' missing")

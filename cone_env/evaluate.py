@@ -396,7 +396,7 @@ def diagnostics(result: EvalResult) -> dict[str, Any]:
     }
     att = result.policy_logs.get("attacker")
     if att is not None and "mode" in att:
-        from agents.attacker import MODE_NAMES
+        from cone_env.agents.attacker import MODE_NAMES
 
         modes = att["mode"][planned]
         out["attacker_choice_when_capture_planned"] = {
@@ -418,7 +418,7 @@ def phase_diagnostics(result: EvalResult) -> dict[str, float]:
     log = result.policy_logs.get("attacker")
     if log is None or "mode" not in log:
         raise ValueError("phase diagnostics need an attacker that logs its decisions (analytic)")
-    from agents.attacker import BREACH, CAPTURE, EVADE
+    from cone_env.agents.attacker import BREACH, CAPTURE, EVADE
 
     mode = log["mode"]
     captured = result.outcomes == Event.CAPTURE

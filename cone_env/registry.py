@@ -5,7 +5,7 @@ The layer above the policies (``cone_env.policy``'s protocol, ``agents``,
 build their policies here.
 
 ``spec`` is a name of :data:`POLICY_NAMES`, the path of a policy file (``.npz``,
-:mod:`baselines.policy_file`: arrays and a JSON description, nothing executed on
+:mod:`cone_env.baselines.policy_file`: arrays and a JSON description, nothing executed on
 load) or of a Stable-Baselines3 model (``.zip``), or a :class:`Policy`.
 ``learned`` is the best committed model of the role, listed in
 ``baselines/models/learned.json`` (resolved inside the installed package, so it
@@ -38,9 +38,9 @@ POLICY_NAMES = (
 
 def learned_model_path(role: str) -> Path:
     """The committed model that ``learned`` names for ``role`` (``learned.json``)."""
-    import baselines
+    import cone_env.baselines
 
-    models = Path(baselines.__file__).resolve().parent / "models"
+    models = Path(cone_env.baselines.__file__).resolve().parent / "models"
     index = models / "learned.json"
     try:
         entry = json.loads(index.read_text())[role]
@@ -51,8 +51,8 @@ def learned_model_path(role: str) -> Path:
 
 def _registry() -> dict[str, Callable[[GameParams, str], Policy]]:
     # imported when first asked for: only what is used gets loaded
-    from agents import AnalyticAttacker, AnalyticDefender
-    from baselines import (
+    from cone_env.agents import AnalyticAttacker, AnalyticDefender
+    from cone_env.baselines import (
         CenterDefender,
         PureEvaderAttacker,
         PurePursuitDefender,
@@ -92,10 +92,10 @@ def _registry() -> dict[str, Callable[[GameParams, str], Policy]]:
 
 def _from_file(path: Path, params: GameParams, role: str) -> Policy:
     if path.suffix == ".npz":
-        from baselines.policy_file import load_policy_file
+        from cone_env.baselines.policy_file import load_policy_file
 
         return load_policy_file(path, params, role)
-    from baselines.sb3 import SB3Policy
+    from cone_env.baselines.sb3 import SB3Policy
 
     return SB3Policy.load(path, params, role)
 

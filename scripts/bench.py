@@ -311,7 +311,8 @@ def _evaluator_parts(trials: int, arrivals: int) -> list[Row]:
     """Where an evaluator step goes: the real ``evaluate`` run with timers wrapped round
     the core's ``observe`` and ``step`` and each policy's ``act`` (planning is timed by
     the defender itself)."""
-    from agents import AnalyticAttacker, AnalyticDefender
+    from cone_env.agents import AnalyticAttacker, AnalyticDefender
+
     from cone_env.evaluate import evaluate
 
     p = GameParams(num_attackers=arrivals)
@@ -361,7 +362,8 @@ def _evaluator_parts(trials: int, arrivals: int) -> list[Row]:
 
 # -------------------------------------------------------------------- planning
 def bench_planning(quick: bool) -> list[Row]:
-    from agents import AnalyticDefender
+    from cone_env.agents import AnalyticDefender
+
     from cone_env.theory import stackelberg_full, stackelberg_simplified
 
     p = GameParams()

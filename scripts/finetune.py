@@ -44,14 +44,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import VecEnvWrapper
-from torch import nn
-
-from baselines.policy_file import (
+from cone_env.baselines.policy_file import (
     Featurizer,
     MLPPolicy,
     layers_from_linear,
@@ -59,6 +52,13 @@ from baselines.policy_file import (
     read_policy_file,
     save_policy_file,
 )
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env import VecEnvWrapper
+from torch import nn
+
 from cone_env.cli import positive_int
 from cone_env.evaluate import PHASES, evaluate, phase_row
 from cone_env.params import GameParams

@@ -10,7 +10,7 @@ Bagnell 2011). All data are kept; the network is trained on the aggregate after
 every round, warm-started from the previous round, and evaluated in the paper's
 game (``--eval-trials`` x ``--eval-attackers`` against ``--opponent``, seeds
 ``--eval-seed``). The best round's network is ``DIR/model.npz``, a policy file
-(:mod:`baselines.policy_file`: arrays and JSON, nothing executed on load) that
+(:mod:`cone_env.baselines.policy_file`: arrays and JSON, nothing executed on load) that
 ``cone-eval`` and ``make_policy`` read.
 
 The defender's expert labels in closed loop (``AnalyticDefender(closed_loop=True)``:
@@ -39,15 +39,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
-
-from baselines.policy_file import (
+from cone_env.baselines.policy_file import (
     FEATURE_SETS,
     Featurizer,
     MLPPolicy,
     layers_from_linear,
     save_policy_file,
 )
+from torch import nn
+
 from cone_env.cli import positive_int
 from cone_env.evaluate import PHASES, evaluate, phase_row
 from cone_env.params import GameParams
@@ -61,7 +61,7 @@ FULL_SPEED_TARGET = 1.05
 def make_expert(spec: str, role: str, params: GameParams) -> Policy:
     """The labeller: the analytic defender re-aims in closed loop; anything else as named."""
     if spec == "analytic" and role == "defender":
-        from agents import AnalyticDefender
+        from cone_env.agents import AnalyticDefender
 
         return AnalyticDefender(params, closed_loop=True)
     return make_policy(spec, role, params)

@@ -9,7 +9,7 @@ terms); the objective is the capture percentage (maximised by a defender,
 minimised by an attacker). CMA-ES is the ``cma`` package's (Hansen). After the
 search, CMA-ES's mean (its estimate of the optimum, less noisy than the best
 sample) is written as ``DIR/model.npz``, a policy file of kind ``parametric``
-(:mod:`baselines.policy_file`). ``DIR/evaluations.csv`` holds one row per
+(:mod:`cone_env.baselines.policy_file`). ``DIR/evaluations.csv`` holds one row per
 generation; report figures with ``cone-eval run`` on other seeds.
 """
 
@@ -26,9 +26,9 @@ from typing import Any
 
 import cma
 import numpy as np
+from cone_env.baselines.parametric import FAMILIES, make_parametric
+from cone_env.baselines.policy_file import save_policy_file
 
-from baselines.parametric import FAMILIES, make_parametric
-from baselines.policy_file import save_policy_file
 from cone_env.cli import positive_int
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams

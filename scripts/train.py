@@ -50,6 +50,7 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing
 import gymnasium as gym  # noqa: E402
 import stable_baselines3 as sb3  # noqa: E402
 import torch  # noqa: E402
+from cone_env.baselines.sb3 import SB3Policy  # noqa: E402
 from stable_baselines3.common.base_class import BaseAlgorithm  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback  # noqa: E402
 from stable_baselines3.common.vec_env import (  # noqa: E402
@@ -60,7 +61,6 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
 )
 
 import cone_env  # noqa: E402
-from baselines.sb3 import SB3Policy  # noqa: E402
 from cone_env.evaluate import PHASES, evaluate, phase_row  # noqa: E402
 from cone_env.params import GameParams  # noqa: E402
 from cone_env.vec_env import ConeVecEnv  # noqa: E402

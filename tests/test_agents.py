@@ -21,12 +21,12 @@ import math
 import warnings
 from collections.abc import Callable
 
+import cone_env.agents.defender as defender_module
 import numpy as np
 import pytest
+from cone_env.agents import AnalyticAttacker, AnalyticDefender
 
-import agents.defender as defender_module
 import cone_env
-from agents import AnalyticAttacker, AnalyticDefender
 from cone_env.core import BatchGame, Event
 from cone_env.evaluate import diagnostics, evaluate
 from cone_env.params import GameParams
@@ -693,7 +693,8 @@ def test_commands_are_finite_and_bounded_on_degenerate_observations(phi: float) 
 def test_attacker_decision_bounds_agree_with_the_exact_tests(phi: float) -> None:
     # The attacker skips the exact breach / evasion tests where cheap bounds settle
     # them; its choices must be those of the exact tests, near their boundaries too.
-    from agents.attacker import BREACH, CAPTURE, EVADE
+    from cone_env.agents.attacker import BREACH, CAPTURE, EVADE
+
     from cone_env.geometry import apollonius_circle
     from cone_env.theory import distance_to_target, max_radius_in_sector
 

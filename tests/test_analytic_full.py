@@ -18,11 +18,11 @@ the simplified defender's 76.5%).
 
 from __future__ import annotations
 
+import cone_env.agents.defender as defender_module
 import numpy as np
 import pytest
+from cone_env.agents import AnalyticAttacker, AnalyticDefender
 
-import agents.defender as defender_module
-from agents import AnalyticAttacker, AnalyticDefender
 from cone_env.evaluate import EvalResult, diagnostics, evaluate
 from cone_env.params import GameParams
 from cone_env.theory import stackelberg_full, stackelberg_simplified

@@ -8,14 +8,14 @@ import math
 
 import numpy as np
 import pytest
-
-from baselines import (
+from cone_env.baselines import (
     CenterDefender,
     PureEvaderAttacker,
     PurePursuitDefender,
     RadialAttacker,
     RandomPolicy,
 )
+
 from cone_env.core import BatchGame, Event
 from cone_env.geometry import unit_rows
 from cone_env.params import GameParams

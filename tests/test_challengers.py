@@ -13,16 +13,16 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-
-from agents import AnalyticDefender
-from baselines.parametric import InterceptDefender, ScoredAttacker, make_parametric
-from baselines.policy_file import (
+from cone_env.agents import AnalyticDefender
+from cone_env.baselines.parametric import InterceptDefender, ScoredAttacker, make_parametric
+from cone_env.baselines.policy_file import (
     MLPPolicy,
     features,
     load_policy_file,
     read_policy_file,
     save_policy_file,
 )
+
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.registry import learned_model_path, make_policy
@@ -172,7 +172,7 @@ def test_dagger_run_writes_a_policy_file_cone_eval_reads(
 
 
 def test_memory_features_remember_the_engagement_start() -> None:
-    from baselines.policy_file import Featurizer
+    from cone_env.baselines.policy_file import Featurizer
 
     f = Featurizer(P, "memory")
     f.reset(1)
@@ -302,7 +302,7 @@ def _decide(att: Any) -> int:
 
 
 def test_paper_attacker_breaches_a_race_it_wins_by_less_than_the_capture_radius() -> None:
-    from agents.attacker import BREACH, CAPTURE, AnalyticAttacker
+    from cone_env.agents.attacker import BREACH, CAPTURE, AnalyticAttacker
 
     assert _decide(AnalyticAttacker(P)) == BREACH
     # the margin of the race to its breach point is below the capture radius

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from agents import AnalyticAttacker, AnalyticDefender
-from baselines import (
+from cone_env.agents import AnalyticAttacker, AnalyticDefender
+from cone_env.baselines import (
     CenterDefender,
     PureEvaderAttacker,
     PurePursuitDefender,
     RadialAttacker,
     RandomPolicy,
 )
+
 from cone_env.core import OBS_DIM, BatchGame, trial_seeds
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams

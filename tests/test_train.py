@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from cone_env.baselines.sb3 import SB3Policy, load_model
 
-from baselines.sb3 import SB3Policy, load_model
 from cone_env.params import GameParams
 from cone_env.registry import make_policy
 
