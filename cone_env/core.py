@@ -61,8 +61,9 @@ class Event:
     TIMEOUT = 4
 
 
-EVENT_NAMES: tuple[str | None, ...] = (None, "capture", "breach", "evasion", "timeout")
-"""``EVENT_NAMES[code]``; index 0 (no event) is ``None``."""
+EVENT_NAMES: tuple[str, ...] = ("none", "capture", "breach", "evasion", "timeout")
+"""``EVENT_NAMES[code]``, the name of an :class:`Event` code (``infos[...]["event"]``
+holds the code, so that every info value is a number)."""
 
 OBS_DIM = 7
 DEFENDER_OBS_FIELDS = (

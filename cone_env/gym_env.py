@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cone_env.core import EVENT_NAMES, OBS_DIM, BatchGame, StepResult, obs_bounds
+from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, obs_bounds
 from cone_env.geometry import dot2
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, policy_seeds, radial_until_sensed
@@ -200,8 +200,9 @@ class RoleGame:
             total += self.path_shaping * np.sqrt(dot2(d, d))
         return -self._sign * total / self.params.r_out
 
-    def info(self, i: int, event: int | None) -> dict[str, Any]:
-        return {"event": None if not event else EVENT_NAMES[event], **self.game.running_counts(i)}
+    def info(self, i: int, event: int) -> dict[str, int]:
+        """Game ``i``'s info: the :class:`Event` code of this step and the running counts."""
+        return {"event": int(event), **self.game.running_counts(i)}
 
 
 class SingleAgentEnv(gym.Env):
@@ -246,7 +247,7 @@ class SingleAgentEnv(gym.Env):
         obs = self.core.reset([game_seed])
         if self._renderer is not None:
             self._renderer.reset(self.core.game)
-        return obs[0], self.core.info(0, None)
+        return obs[0], self.core.info(0, Event.NONE)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self.core.game.started:

@@ -14,7 +14,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import AgentSelector, wrappers
 
-from cone_env.core import EVENT_NAMES, OBS_DIM, BatchGame, StepResult, obs_bounds
+from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, obs_bounds
 from cone_env.params import GameParams
 
 __all__ = ["AGENTS", "ConeDefenseParallelEnv", "env", "parallel_env", "raw_env"]
@@ -44,10 +44,11 @@ _DOC_TABLE = """
     shape raises ``ValueError``.
 
     Reward (zero-sum, the paper's J): +1 to the defender and -1 to the attacker on
-    each capture, 0 otherwise. ``infos[agent]`` holds ``event`` (``None``,
-    ``"capture"``, ``"breach"``, ``"evasion"`` or ``"timeout"``) of this step, and the
-    running counts ``captures``, ``breaches``, ``evasions``, ``timeouts`` and
-    ``engagement`` (engagements completed). The episode terminates after
+    each capture, 0 otherwise. ``infos[agent]`` holds only integers: ``event``, the
+    :class:`~cone_env.core.Event` code of this step (0 none, 1 capture, 2 breach,
+    3 evasion, 4 timeout; names in ``cone_env.EVENT_NAMES``), and the running counts
+    ``captures``, ``breaches``, ``evasions``, ``timeouts`` and ``engagement``
+    (engagements completed). The episode terminates after
     ``num_attackers`` engagements; ``max_cycles`` (if given) truncates it.
 
     Arguments: ``params`` (a :class:`GameParams`) and/or any of its fields as
@@ -128,8 +129,8 @@ class _ConeGame:
         self._obs = {"defender": obs_d[0], "attacker": obs_a[0]}
 
     def _infos(self, result: StepResult | None) -> dict[str, dict[str, Any]]:
-        event = None if result is None else EVENT_NAMES[int(result.event[0])]
-        if event is not None or result is None:  # counts change only with an event
+        event = Event.NONE if result is None else int(result.event[0])
+        if event or result is None:  # counts change only with an event
             self._counts = self.game.running_counts(0)
         info = {"event": event, **self._counts}
         return {"defender": info, "attacker": dict(info)}

@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from cone_env.core import OBS_DIM, obs_bounds
+from cone_env.core import OBS_DIM, Event, obs_bounds
 from cone_env.gym_env import make_role_game
 from cone_env.params import GameParams
 from cone_env.policy import Policy
@@ -69,7 +69,7 @@ class ConeVecEnv(VecEnv):
         obs = self.core.reset(self._episode_seeds(rows, self._seeds))
         self._reset_seeds()
         self._reset_options()
-        self.reset_infos = [self.core.info(i, None) for i in range(self.num_envs)]
+        self.reset_infos = [self.core.info(i, Event.NONE) for i in range(self.num_envs)]
         self._started = True
         return obs
 
@@ -91,7 +91,7 @@ class ConeVecEnv(VecEnv):
             seeds = self._episode_seeds([int(i) for i in rows], [None] * len(rows))
             obs = self.core.reset(seeds, done)
             for i in rows:
-                self.reset_infos[i] = self.core.info(int(i), None)
+                self.reset_infos[i] = self.core.info(int(i), Event.NONE)
         return obs, reward.astype(np.float32), done, infos
 
     def close(self) -> None:

@@ -147,8 +147,8 @@ def phase_aec(args: argparse.Namespace, traced: bool) -> dict[str, Any]:
                 if agent == "attacker":  # the world stepped
                     world_steps += 1
                     ev = env.unwrapped.infos["attacker"]["event"]
-                    if ev is not None:
-                        events[ev] += 1
+                    if ev:
+                        events[cone_env.EVENT_NAMES[ev]] += 1
                     if env.unwrapped.truncations.get("attacker", False):
                         events["truncated"] += 1
             steps += 1

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import cone_env  # noqa: F401  (registers the Gymnasium IDs)
+from cone_env.core import EVENT_NAMES, Event
 from cone_env.gym_env import AttackerEnv, DefenderEnv, RoleGame, radial_until_sensed
 from cone_env.params import GameParams
 
@@ -117,7 +118,7 @@ def test_engagement_timeout_is_part_of_the_game_not_a_truncation() -> None:
     events = []
     for _ in range(40):
         _, r, term, trunc, info = env.step(np.zeros(2, np.float32))  # the attacker waits
-        events.append(info["event"])
+        events.append(EVENT_NAMES[info["event"]])
         assert not trunc and r == 0.0
     assert events[19] == "timeout" and events[39] == "timeout"
     assert events.count("timeout") == 2 and term  # terminated after the second one
@@ -185,7 +186,7 @@ def test_without_the_option_an_attacker_can_leave_at_once() -> None:
     env = AttackerEnv(opponent="analytic", params=SMALL)
     obs, _ = env.reset(seed=0)
     _, r, _, _, info = env.step(obs[0:2] / np.linalg.norm(obs[0:2]))
-    assert info["event"] == "evasion" and r == 0.0
+    assert info["event"] == Event.EVASION and r == 0.0
 
 
 def _phi(xd: np.ndarray, xa: np.ndarray, option: str) -> float:
@@ -220,8 +221,8 @@ def test_shaping_is_off_by_default_and_rewards_progress_within_engagements(
         obs2, r1, _, _, info2 = shaped.step(a)
         np.testing.assert_array_equal(obs, obs2)  # shaping changes rewards only
         assert info == info2
-        assert r0 == sign * (info["event"] == "capture")  # unshaped: +-1 per capture
-        if info["event"] is None:
+        assert r0 == sign * (info["event"] == Event.CAPTURE)  # unshaped: +-1 per capture
+        if info["event"] == Event.NONE:
             after = _phi(g.xd[0], g.xa[0], option)
             assert r1 - r0 == pytest.approx(sign * k * (before - after), abs=2e-4)
         else:

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import cone_env
-from cone_env.core import BatchGame
+from cone_env.core import BatchGame, Event
 from cone_env.geometry import in_environment, in_sector, slide_in_sector
 from cone_env.params import GameParams
 
@@ -84,7 +84,7 @@ def test_parallel_env_stays_well_formed(p: GameParams, seed: int, warm: int, act
         assert in_environment(g.xa, p, tol=1e-9).all()
         # the defender never moves faster than 1 (the attacker may be replaced)
         assert np.linalg.norm(g.xd[0] - prev[0, 0]) <= p.dt * (1 + 1e-9)
-        if info["defender"]["event"] is None:
+        if info["defender"]["event"] == Event.NONE:
             assert np.linalg.norm(g.xa[0] - prev[1, 0]) <= p.nu * p.dt * (1 + 1e-9)
 
 

@@ -16,7 +16,7 @@ import pytest
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import cone_env
-from cone_env.core import Event
+from cone_env.core import EVENT_NAMES, Event
 from cone_env.geometry import in_environment, in_sector
 from cone_env.params import GameParams
 
@@ -40,7 +40,7 @@ with warnings.catch_warnings():
 
 NAME_HINT = 'We recommend agents to be named in the format <descriptor>_<number>, like "player_0"'
 INFO_KEYS = {"event", "captures", "breaches", "evasions", "timeouts", "engagement"}
-EVENTS = {None, "capture", "breach", "evasion", "timeout"}
+EVENTS = set(range(len(EVENT_NAMES)))
 CONES = [math.pi / 3, 0.05, math.pi / 2, 2.5, 3.1]
 CONE_IDS = ["paper", "narrow", "right", "nonconvex2.5", "nonconvex3.1"]
 SMALL = {"r0": 2.0, "rho_t": 3.0, "rho_a": 0.5, "dt": 0.1}
@@ -481,7 +481,7 @@ def test_parallel_step_after_the_end_raises() -> None:
     for k in range(4):  # standing still times out at t = 4 * 0.125 = 0.5
         _, _, term, trunc, info = env.step(zero)
         assert term == dict.fromkeys(("defender", "attacker"), k == 3)
-    assert info["defender"]["event"] == "timeout" and not any(trunc.values())
+    assert info["defender"]["event"] == Event.TIMEOUT and not any(trunc.values())
     assert env.agents == []
     with pytest.raises(RuntimeError, match="reset"):
         env.step(zero)
@@ -508,7 +508,7 @@ def test_aec_dead_steps_follow_pettingzoo() -> None:
     assert env.truncations == {"defender": False, "attacker": False}
     assert env.agent_selection == "defender"
     _, _, term, _, info = env.last()
-    assert term and info["event"] == "timeout"
+    assert term and info["event"] == Event.TIMEOUT
     with pytest.raises(ValueError, match="None"):
         env.step(zero)  # a dead agent may only step with None
     env.step(None)
@@ -538,7 +538,7 @@ def test_aec_rewards_are_seen_at_the_next_turn() -> None:
     assert env.rewards == {"defender": 1.0, "attacker": -1.0}
     assert env.agent_selection == "defender"
     _, r, _, _, info = env.last()
-    assert r == 1.0 and info["event"] == "capture" and info["captures"] == 1
+    assert r == 1.0 and info["event"] == Event.CAPTURE and info["captures"] == 1
     env.step(np.zeros(2, np.float32))
     _, r, *_ = env.last()
     assert env.agent_selection == "attacker" and r == -1.0
@@ -575,7 +575,7 @@ def _check_step(env, obs, rew, term, trunc, info, p: GameParams) -> None:
         assert type(term[agent]) is bool and type(trunc[agent]) is bool
         assert set(info[agent]) == INFO_KEYS and info[agent]["event"] in EVENTS
     assert rew["defender"] + rew["attacker"] == 0.0
-    assert rew["defender"] == (1.0 if info["defender"]["event"] == "capture" else 0.0)
+    assert rew["defender"] == (1.0 if info["defender"]["event"] == Event.CAPTURE else 0.0)
     assert info["defender"] == info["attacker"]
     c = info["defender"]
     assert c["engagement"] == c["captures"] + c["breaches"] + c["evasions"] + c["timeouts"]
@@ -594,7 +594,7 @@ def test_parallel_env_invariants(phi: float) -> None:
         obs, infos = env.reset(seed=seed)
         for agent in obs:
             assert env.observation_space(agent).contains(obs[agent])
-        assert infos["defender"]["event"] is None and infos["defender"]["engagement"] == 0
+        assert infos["defender"]["event"] == Event.NONE and infos["defender"]["engagement"] == 0
         prev_eng, steps = 0, 0
         while env.agents:
             actions = {a: pol(a, obs[a]) for a in env.agents}
@@ -602,12 +602,12 @@ def test_parallel_env_invariants(phi: float) -> None:
             _check_step(env, obs, rew, term, trunc, info, p)
             ev = info["defender"]["event"]
             eng = info["defender"]["engagement"]
-            assert eng == prev_eng + (ev is not None)  # exactly one outcome per engagement
+            assert eng == prev_eng + (ev != Event.NONE)  # exactly one outcome per engagement
             seen.add(ev)
             prev_eng = eng
             steps += 1
         assert term["defender"] and prev_eng == p.num_attackers
-    assert len(seen - {None}) >= 3, seen  # the random play met most kinds of outcome
+    assert len(seen - {Event.NONE}) >= 3, seen  # the random play met most kinds of outcome
 
 
 @pytest.mark.parametrize("phi", [math.pi / 3, 2.5], ids=["paper", "nonconvex2.5"])

@@ -10,6 +10,7 @@ from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonitor
 
 import cone_env  # noqa: F401  (registers the Gymnasium IDs)
+from cone_env.core import Event
 from cone_env.params import GameParams
 from cone_env.policy import radial_until_sensed
 from cone_env.vec_env import ConeVecEnv
@@ -89,7 +90,7 @@ def test_auto_reset_and_terminal_observation() -> None:
         assert infos[i]["TimeLimit.truncated"] is False
         assert infos[i]["engagement"] == FAST.num_attackers
         assert infos[i]["timeouts"] == FAST.num_attackers
-        assert infos[i]["event"] == "timeout"
+        assert infos[i]["event"] == Event.TIMEOUT
         # the returned observation is the first of the next episode
         assert obs[i, 6] == 1.0 and obs[i, 5] == 0.0
         np.testing.assert_array_equal(obs[i, 0:2], [0.0, 0.0])
