@@ -28,7 +28,10 @@ attackers remaining) and the public game parameters.
 
 from __future__ import annotations
 
+import functools
+import math
 import time
+import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -43,7 +46,7 @@ __all__ = ["AnalyticDefender"]
 
 IDLE, APPROACH, PURSUE, RESTART = 0, 1, 2, 3
 _AIM_INSIDE = 1e-4  # relative depth inside the sensing radius of the engagement point
-_WARNED: set[tuple[float, float, float, float, float, str]] = set()
+_WARNED: set[tuple[Any, ...]] = set()
 
 
 def warn_once(params: GameParams, who: str) -> None:
@@ -52,6 +55,60 @@ def warn_once(params: GameParams, who: str) -> None:
     # stacklevel 3: past this function and the agent's __init__, to whoever built it
     if key not in _WARNED and params.warn_if_assumptions_fail(who, stacklevel=3):
         _WARNED.add(key)
+
+
+def _plan_keywords(p: GameParams) -> dict[str, Any]:
+    """The planner's premise and discrete-time slack (:meth:`AnalyticDefender._plan`)."""
+    return {
+        "unsensed": True,
+        # stopping on the centre costs up to a step; an aim a hair inside the sensing
+        # circle must not be reached a step early
+        "via_centre_slack": p.dt,
+        "sense_margin": 2.0 * _AIM_INSIDE * p.rho_a**2 / p.dt,
+        # in a non-convex cone, reach by the true shortest path: straight if the
+        # segment stays in the cone, else through the centre
+        "nonconvex": "geodesic",
+    }
+
+
+@functools.lru_cache(maxsize=64)
+def _lost_from_the_centre(params: GameParams) -> tuple[int, int, float]:
+    """Of 65 arrival angles spread over [-phi, phi] (walls included), how many the
+    simplified plan cannot capture from the target centre, of how many, and the first."""
+    ta = np.linspace(-params.phi, params.phi, 65)
+    res = stackelberg_simplified(
+        params,
+        np.zeros((ta.size, 2)),
+        ta,
+        refine=False,
+        tau_step=params.dt,
+        capture_points=False,
+        **_plan_keywords(params),
+    )
+    lost = np.flatnonzero(~res.capturable)
+    return int(lost.size), int(ta.size), float(ta[lost[0]]) if lost.size else math.nan
+
+
+def warn_if_lost_from_the_centre(params: GameParams, who: str) -> None:
+    """Warn once per geometry and step when, although Assumption 2 holds (so the paper's
+    defender captures every arrival from the target centre), the plan on the step grid
+    finds no capture from the centre for some arrival angles: the capture window falls
+    between step times (README "Known limits"; a smaller ``dt`` helps). Without it the
+    defender would wait at the centre while attackers breach, and nothing would say why."""
+    key = (params.r0, params.rho_a, params.rho_t, params.nu, params.phi, params.dt, who)
+    if key in _WARNED or not params.assumptions().assumption2:
+        return
+    n_lost, n, first = _lost_from_the_centre(params.replace(num_attackers=1))
+    if n_lost:
+        _WARNED.add(key)
+        warnings.warn(
+            f"{who}: from the target centre, {n_lost} of {n} arrival angles (e.g. "
+            f"{first:.6g} rad) have no capture on the step grid (dt={params.dt:g}), "
+            f"although Assumption 2 holds for {params.short()}: the capture window falls "
+            "between step times, and the defender waits at the centre; a smaller dt helps.",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 class AnalyticDefender(Policy):
@@ -91,6 +148,8 @@ class AnalyticDefender(Policy):
         if not self.epsilon > 0:
             raise ValueError(f"epsilon must be > 0, got {epsilon!r}")
         warn_once(params, f"AnalyticDefender(mode={mode!r})")
+        if mode == "simplified":  # (the full search's own set is not checked: too slow)
+            warn_if_lost_from_the_centre(params, "AnalyticDefender")
         self.planning_time_s = 0.0
         self.plans = 0
         self._steps_per_unit_time = params.max_engagement_time / params.dt
@@ -201,16 +260,7 @@ class AnalyticDefender(Policy):
         xd0, xa0 = xd.take(rows, 0), xa.take(rows, 0)
         ta0 = np.minimum(np.maximum(np.arctan2(xa0[:, 1], xa0[:, 0]), -p.phi), p.phi)
         t0 = time.perf_counter()
-        # discrete-time slack: stopping on the centre costs up to a step; an aim a hair
-        # inside the sensing circle must not be reached a step early
-        kw = {
-            "unsensed": True,
-            "via_centre_slack": p.dt,
-            "sense_margin": 2.0 * _AIM_INSIDE * p.rho_a**2 / p.dt,
-            # in a non-convex cone, reach by the true shortest path: straight if the
-            # segment stays in the cone, else through the centre
-            "nonconvex": "geodesic",
-        }
+        kw = _plan_keywords(p)
         if self.mode == "simplified":
             res = stackelberg_simplified(
                 p, xd0, ta0, refine=False, tau_step=p.dt, capture_points=False, **kw

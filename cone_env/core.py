@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -45,6 +46,7 @@ __all__ = [
     "BatchGame",
     "Event",
     "StepResult",
+    "as_real_actions",
     "obs_bounds",
     "trial_seeds",
     "validate_actions",
@@ -108,15 +110,39 @@ _UNIT2 = 1.0 + 1e-12
 vectors get norms of 1 +- a few ulps, which need no rescaling."""
 
 
+def as_real_actions(
+    actions: Any, shape: tuple[int, ...], who: str, shape_note: str = "", row: str = "row"
+) -> np.ndarray:
+    """``actions`` as a new float64 array of ``shape`` of finite real numbers, or a
+    ``ValueError`` naming ``who`` (e.g. ``"defender action"``) and what was wrong: the
+    one check of every env's and policy's commands. Complex values (numpy would drop
+    the imaginary part with only a warning), strings, ragged lists and ``None`` are
+    refused, as is any other shape (numpy would reshape ``2n`` numbers silently)."""
+    try:
+        raw = np.asarray(actions)
+        a = np.array(raw, dtype=np.float64) if raw.dtype.kind in "biufO" else None
+    except (TypeError, ValueError):  # ragged lists, objects that are not numbers
+        a = None
+    if actions is None or a is None:
+        raise ValueError(
+            f"{who} must be an array of real numbers of shape {shape}{shape_note}, "
+            f"got {actions!r:.200}"
+        )
+    if a.shape != shape:
+        raise ValueError(f"{who} must be an array of shape {shape}{shape_note}, got shape "
+                         f"{a.shape}")
+    finite = np.isfinite(a).reshape(-1, shape[-1]).all(axis=1) if a.size else np.ones(0, bool)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        where = f" for {row} {i}" if a.ndim == 2 else ""
+        raise ValueError(f"{who} must be finite, got {a.reshape(-1, shape[-1])[i].tolist()}"
+                         f"{where}")
+    return a
+
+
 def validate_actions(u: np.ndarray, batch: int, who: str) -> np.ndarray:
     """Check a ``(batch, 2)`` velocity command and scale rows of norm > 1 to norm 1."""
-    u = np.asarray(u, dtype=np.float64)
-    if u.shape != (batch, 2):
-        raise ValueError(f"{who} action must have shape {(batch, 2)}, got {u.shape}")
-    finite = np.isfinite(u).all(1)
-    if not finite.all():
-        raise ValueError(f"{who} action must be finite, got {u[~finite][0].tolist()}")
-    return _scale_to_unit(u)
+    return _scale_to_unit(as_real_actions(u, (batch, 2), f"{who} action"))
 
 
 def _scale_to_unit(u: np.ndarray) -> np.ndarray:
@@ -262,11 +288,18 @@ class BatchGame:
         if seeds is None or isinstance(seeds, (int, np.integer)):
             if isinstance(seeds, (int, np.integer)) and len(idx) != 1:
                 raise ValueError("an integer seed needs a batch of one; pass one seed per game")
-            seeds = [seeds] * len(idx) if seeds is None else [int(seeds)]
+            seeds = [seeds] * len(idx) if seeds is None else [seeds]  # checked below
         if len(seeds) != len(idx):
             raise ValueError(
                 f"seeds must have one entry per reset game ({len(idx)}), got {len(seeds)}"
             )
+        for s in seeds:
+            if s is not None and (
+                isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer)) or s < 0
+            ):
+                # (int() would truncate a float seed; numpy's message for a negative one
+                # names no argument)
+                raise ValueError(f"seeds must be integers >= 0 or None, got {s!r}")
         p = self.params
         for i, s in zip(idx, seeds, strict=True):
             if s is not None:

@@ -8,10 +8,14 @@ with ``seed`` plays exactly the episode of a single game reset with
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import functools
 import math
 import multiprocessing as mp
 import os
+import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -23,13 +27,18 @@ import numpy as np
 from cone_env import __version__
 from cone_env._progress import NoBar, progress_bar
 from cone_env.core import BatchGame, Event, trial_seeds
-from cone_env.params import GameParams
+from cone_env.params import MAX_ENGAGEMENT_STEPS, GameParams
 from cone_env.policy import Policy, policy_seeds
 from cone_env.registry import make_policy
 
 __all__ = [
+    "CI_METHOD",
+    "MAX_ENGAGEMENTS",
+    "MAX_ENGAGEMENT_STEPS",
     "PHASES",
     "EvalResult",
+    "capture_ci95",
+    "check_size",
     "diagnostics",
     "evaluate",
     "mean_ci95",
@@ -67,6 +76,81 @@ def mean_ci95(x: np.ndarray) -> tuple[float, tuple[float, float]]:
         return m, (m, m)
     half = t_quantile_975(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
     return m, (m - half, m + half)
+
+
+CI_METHOD = "wilson-deff"
+"""Name of the capture-percentage interval of :func:`capture_ci95` (``capture_pct_ci95_method``
+in the JSON of ``cone-eval run`` and ``abstract``)."""
+
+
+def capture_ci95(per_trial_pct: np.ndarray, attackers: int) -> tuple[float, tuple[float, float]]:
+    """Mean of per-trial capture percentages and its 95% confidence interval, inside [0, 100].
+
+    Method ``wilson-deff``: the Wilson score interval of the capture proportion p (the mean
+    of the trials' capture fractions) with the effective sample size
+    ``n_eff = p (1 - p) / v``, where ``v = s^2 / T`` is the between-trial variance of that
+    mean (Kish's design effect), and the Student-t quantile with T - 1 degrees of freedom in
+    place of z. Each trial is a cluster of ``attackers`` engagements that are not
+    independent (the defender's position carries over), the trials are; this is the
+    interval for a proportion from a clustered sample (Korn & Graubard 1998, Dean & Pagano
+    2015). Unlike the Student-t interval of the mean, which it approaches for large
+    ``n_eff`` (the same figures to about 0.01 point at 100 trials x 200 attackers), it
+    stays within [0, 100] and has no zero width at a mean of 0 or 100.
+
+    Where every trial has the same percentage the spread tells nothing, and the design effect
+    is taken as 1 (``n_eff = T * attackers``: the binomial Wilson interval of all the
+    engagements). With one trial the spread cannot be estimated: the interval is (nan, nan).
+    """
+    pct = np.asarray(per_trial_pct, dtype=np.float64)
+    m = float(pct.mean())
+    t_n = len(pct)
+    if t_n < 2:
+        return m, (math.nan, math.nan)
+    p = min(max(m / 100.0, 0.0), 1.0)
+    pq = p * (1.0 - p)
+    var = float(np.var(pct / 100.0, ddof=1)) / t_n
+    # equal values can leave a rounding-sized variance: test the spread itself
+    n_eff = pq / var if np.ptp(pct) > 0.0 and pq > 0.0 and var > 0.0 else float(t_n * attackers)
+    k = t_quantile_975(t_n - 1) ** 2 / n_eff  # z^2 / n of the Wilson formula
+    centre = (p + k / 2.0) / (1.0 + k)
+    half = math.sqrt(k * pq + k * k / 4.0) / (1.0 + k)
+    # the Wilson interval holds p; exactly so at p = 0 or 1 (the sums above round)
+    lo = 0.0 if p == 0.0 else min(max(centre - half, 0.0), p)
+    hi = 1.0 if p == 1.0 else max(min(centre + half, 1.0), p)
+    return m, (100.0 * lo, 100.0 * hi)
+
+
+MAX_ENGAGEMENTS = 10**7
+"""Most engagements (trials x attackers) of one evaluation or Monte-Carlo run: the arrays kept
+per engagement (outcome, end point, the policies' logs) take about 0.2 kB each, so this is
+about 2 GB, and hours of simulation (500 times the paper's 100 x 200)."""
+
+
+
+def check_size(params: GameParams, trials: int = 1, *, steps: bool = True) -> None:
+    """``ValueError`` (naming the values and what they would cost) when ``trials`` x
+    ``params.num_attackers`` engagements exceed :data:`MAX_ENGAGEMENTS` or, with ``steps``,
+    the attacker needs more than :data:`~cone_env.params.MAX_ENGAGEMENT_STEPS` steps of
+    ``params.dt`` to cross the TSR (the analytic defender plans over each of them; the
+    steps an engagement may take are limited by :class:`GameParams` itself):
+    checked before anything is allocated, instead of a MemoryError or a run of days."""
+    n = params.num_attackers
+    if trials * n > MAX_ENGAGEMENTS:
+        what = f"attackers={n}: " if trials == 1 else f"trials x attackers = {trials} x {n} = "
+        raise ValueError(
+            f"{what}{trials * n:.3g} engagements, more than {MAX_ENGAGEMENTS:.0e}: their arrays "
+            f"alone would take about {trials * n * 200 / 2**30:.3g} GiB"
+        )
+    if not steps:
+        return
+    cross = params.rho_t / params.nu / params.dt
+    if cross > MAX_ENGAGEMENT_STEPS:
+        raise ValueError(
+            f"dt={params.dt!r}: the attacker crosses the TSR (rho_t / nu = "
+            f"{params.rho_t / params.nu:.3g}) in {cross:.3g} steps, more than "
+            f"{MAX_ENGAGEMENT_STEPS:.0e} (the analytic defender plans over each of them); use a "
+            "larger dt"
+        )
 
 
 @dataclass
@@ -119,7 +203,8 @@ class EvalResult:
         }
 
     def summary(self) -> tuple[float, tuple[float, float]]:
-        return mean_ci95(self.per_trial_capture_pct)
+        """Mean capture percentage and its 95% CI (:func:`capture_ci95`; nan with one trial)."""
+        return capture_ci95(self.per_trial_capture_pct, self.attackers)
 
     def to_dict(self) -> dict[str, Any]:
         mean, ci = self.summary()
@@ -128,7 +213,8 @@ class EvalResult:
             "defender": self.defender,
             "attacker": self.attacker,
             "capture_pct_mean": mean,
-            "capture_pct_ci95": [ci[0], ci[1]],
+            "capture_pct_ci95": None if math.isnan(ci[0]) else [ci[0], ci[1]],
+            "capture_pct_ci95_method": CI_METHOD,
             "captures": c["captures"],
             "breaches": c["breaches"],
             "evasions": c["evasions"],
@@ -218,9 +304,14 @@ def _play_forked(
     forked."""
     ctx = mp.get_context("fork")
     procs = []
+    parent = os.getpid()
     for chunk in chunks[1:]:
         recv, send = ctx.Pipe(duplex=False)
-        proc = ctx.Process(target=_child, args=(pol_d, pol_a, params, chunk, send), daemon=True)
+        # the read ends the child inherits (its own, its elder siblings'): it closes them
+        inherited = [r for _, r in procs] + [recv]
+        proc = ctx.Process(
+            target=_child, args=(pol_d, pol_a, params, chunk, send, inherited, parent), daemon=True
+        )
         proc.start()
         send.close()
         procs.append((proc, recv))
@@ -259,11 +350,60 @@ def _play_forked(
     )
 
 
-def _child(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], conn: Any) -> None:
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _end_with_parent(parent: int) -> None:
+    """Make this forked worker end when its parent does, whatever ends the parent.
+
+    A parent killed by a signal (SIGTERM, SIGKILL, ...) runs no cleanup, so nothing
+    terminates its daemon workers. On Linux the kernel sends this process SIGKILL when the
+    parent dies (``prctl(PR_SET_PDEATHSIG)``; it has nothing to clean up; strictly, when the
+    thread that forked it ends, and :func:`_play_forked`'s waits for its workers); elsewhere
+    the progress updates poll the parent (:class:`_ParentWatch`)."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl in this libc: the polling still works
+            pass
+    if os.getppid() != parent:  # the parent died before the prctl above took effect
+        os._exit(1)
+
+
+class _ParentWatch(NoBar):
+    """A worker's (hidden) progress bar that ends the worker once its parent is gone (the
+    portable fallback of :func:`_end_with_parent`; ``update`` runs at each engagement end)."""
+
+    def __init__(self, parent: int) -> None:
+        self.parent = parent
+
+    def update(self, n: int = 1) -> None:
+        if os.getppid() != self.parent:
+            os._exit(1)
+
+
+def _child(
+    pol_d: Policy,
+    pol_a: Policy,
+    params: GameParams,
+    seeds: list[int],
+    conn: Any,
+    inherited: list[Any],
+    parent: int,
+) -> None:
+    _end_with_parent(parent)
+    # Without the read ends only the parent can read this pipe: should it die, the send
+    # below fails (EPIPE) instead of blocking forever on a full pipe.
+    for r in inherited:
+        r.close()
     try:
-        conn.send(("ok", _play(pol_d, pol_a, params, seeds, NoBar())))
+        conn.send(("ok", _play(pol_d, pol_a, params, seeds, _ParentWatch(parent))))
+    except BrokenPipeError:  # the parent is gone: nobody to tell
+        pass
     except BaseException:  # the parent raises it
-        conn.send(("error", traceback.format_exc()))
+        with contextlib.suppress(OSError):
+            conn.send(("error", traceback.format_exc()))
     finally:
         conn.close()
 
@@ -305,6 +445,7 @@ def evaluate(
             raise ValueError("seeds must not be empty")
         seed = None
     t_n = len(seeds)
+    check_size(params, t_n)  # before the policies and the game allocate per engagement
     pol_d = make_policy(defender, "defender", params)
     pol_a = make_policy(attacker, "attacker", params)
     n_workers = resolve_workers(workers, t_n, (pol_d, pol_a))

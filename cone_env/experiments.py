@@ -32,7 +32,16 @@ import numpy as np
 
 from cone_env import __version__
 from cone_env._progress import progress_bar
-from cone_env.evaluate import EvalResult, diagnostics, evaluate, mean_ci95, t_quantile_975
+from cone_env.evaluate import (
+    CI_METHOD,
+    EvalResult,
+    capture_ci95,
+    check_size,
+    diagnostics,
+    evaluate,
+    mean_ci95,
+    t_quantile_975,
+)
 from cone_env.params import GameParams
 from cone_env.theory import (
     MonteCarloResult,
@@ -111,6 +120,8 @@ PAIRINGS: tuple[tuple[str, str, str, str], ...] = (
 def theory_bounds(params: GameParams, attackers: int = 200, indexing: str = "start") -> dict:
     """p*, q* (Lemmas 4-5), the bounds at N = ``attackers`` (eq. lowmarkovpercentage /
     highmarkovpercentage, default reading ``indexing``) and stationary (100 / (2 - p))."""
+    # the curves are N long (and go into the JSON): a ValueError, not a MemoryError
+    check_size(params.replace(num_attackers=int(attackers)), steps=False)
     ps, qs = p_star(params), q_star(params)
     lo = markov_bound_curve(ps, attackers, indexing)
     hi = markov_bound_curve(qs, attackers, indexing)
@@ -146,6 +157,8 @@ def abstract_run(
     whatever the chunking, so the result equals one call with all trials."""
     if trials < 1 or attackers < 1:
         raise ValueError("trials and attackers must be >= 1")
+    # (T, N) arrays, no dynamics (dt plays no part): the engagements' limit only
+    check_size(params.replace(num_attackers=int(attackers)), int(trials), steps=False)
     seeds = np.random.SeedSequence(seed).spawn(trials)
     parts: list[MonteCarloResult] = []
     with progress_bar(trials, "abstract Monte-Carlo", "trial", progress, leave=False) as bar:
@@ -173,12 +186,14 @@ def abstract_to_dict(
     mc: MonteCarloResult, params: GameParams, seed: int, wall_s: float
 ) -> dict[str, Any]:
     """The keys of ``cone-eval run`` that apply to Algorithm 1 (every non-capture is a breach;
-    no steps are simulated, so no ``env_steps``). The CI is Student-t, as for ``run``."""
-    mean, (lo, hi) = mean_ci95(mc.percent)
+    no steps are simulated, so no ``env_steps``). The CI is that of ``run``
+    (:func:`~cone_env.evaluate.capture_ci95`; None with one trial)."""
+    mean, (lo, hi) = capture_ci95(mc.percent, mc.captures.shape[1])
     caps = int(mc.captures.sum())
     return {
         "capture_pct_mean": mean,
-        "capture_pct_ci95": [lo, hi],
+        "capture_pct_ci95": None if math.isnan(lo) else [lo, hi],
+        "capture_pct_ci95_method": CI_METHOD,
         "captures": caps,
         "breaches": int(mc.captures.size - caps),
         "evasions": 0,
@@ -529,6 +544,8 @@ def run_paper(
             raise ValueError(f"angles must lie in (0, 180) degrees, got {a:g}")
     base = (params or GameParams()).replace(num_attackers=attackers)
     full_plan, abs_plan = _plan(base, angles, convergence)
+    for job in {*full_plan.values(), *abs_plan.values()}:  # every run's size, before any runs
+        check_size(job[3], trials, steps=job[0] == "full")
     cache: dict[Job, Any] = {}
     walls: dict[Job, float] = {}
     jobs = list(dict.fromkeys([*full_plan.values(), *abs_plan.values()]))

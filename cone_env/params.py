@@ -14,9 +14,38 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["PAPER_PARAMS", "Assumptions", "GameParams"]
+__all__ = [
+    "MAX_ATTACKERS",
+    "MAX_ENGAGEMENT_STEPS",
+    "MIN_CAPTURE_RADIUS_REL",
+    "PAPER_PARAMS",
+    "Assumptions",
+    "GameParams",
+]
 
 ARRIVAL_DISTRIBUTIONS = ("uniform",)
+
+MAX_ATTACKERS = 2**24
+"""Upper limit of ``num_attackers``. Observations carry "attackers remaining" as a float32
+fraction of ``num_attackers`` and every policy reads its engagement index back from it
+(:func:`cone_env.policy.engagement_index`): exact up to 2**24 arrivals, off by whole
+engagements from about 2**25. (Per-episode arrays are also sized by it.)"""
+
+MAX_ENGAGEMENT_STEPS = 10**6
+"""Upper limit of ``max_engagement_time / dt``, the steps an engagement may take: a step
+costs microseconds to tens of microseconds, so 1e6 steps is already minutes per
+engagement, and the time column of the observations (a float32 fraction of
+``max_engagement_time``, from which the agents read their step count) is exact only to
+about 2**24 steps."""
+
+MIN_CAPTURE_RADIUS_REL = 2.0**-20
+"""Lower limit of ``capture_radius``, relative to the outer radius ``r0 + rho_t``.
+Observations carry positions as float32 fractions of ``r0 + rho_t``, so a policy knows
+each player's position only to within ~2**-25 (r0 + rho_t) per coordinate, the relative
+position to ~2**-23.5 (r0 + rho_t); this limit is 11 times that. Below about that error
+no policy can aim at the capture disc: the analytic pair's captures (76% at the
+defaults, the same down to 1e-6) turned into evasions (10% capture at 1e-9), as the
+defender passed next to an attacker parked at its capture point, step after step."""
 
 
 class Assumptions(NamedTuple):
@@ -83,9 +112,11 @@ class GameParams:
     dt: float = 0.05
     """Integration step."""
     capture_radius: float = 0.05
-    """Capture when the players' distance during a step falls to this value."""
+    """Capture when the players' distance during a step falls to this value; in
+    ``[2**-20 (r0 + rho_t), rho_a]`` (see :data:`MIN_CAPTURE_RADIUS_REL`; at most
+    ``rho_a`` so that a capture never reveals an unsensed defender)."""
     num_attackers: int = 200
-    """Engagements per episode."""
+    """Engagements per episode, at most :data:`MAX_ATTACKERS` (2**24)."""
     max_engagement_time: float = 50.0
     """An engagement that lasts this long ends in a timeout."""
     arrival: str = "uniform"
@@ -99,6 +130,22 @@ class GameParams:
         for name in ("r0", "rho_a", "rho_t", "dt", "capture_radius", "max_engagement_time"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        r_min = MIN_CAPTURE_RADIUS_REL * self.r_out
+        if self.capture_radius < r_min:
+            raise ValueError(
+                f"capture_radius must be >= 2**-20 * (r0 + rho_t) = {r_min:.6g}, got "
+                f"{self.capture_radius!r}: observations are float32 fractions of r0 + rho_t, "
+                "which place the players only to within about a tenth of that, so no "
+                "policy can aim at a smaller capture disc"
+            )
+        if self.capture_radius > self.rho_a:
+            # a capture from beyond the sensing radius would reveal, through its event
+            # and reward, a defender the attacker does not sense (SPEC: no leak)
+            raise ValueError(
+                f"capture_radius must be <= rho_a (the capture disc lies inside the "
+                f"attacker's sensing disc), got capture_radius={self.capture_radius!r}, "
+                f"rho_a={self.rho_a!r}"
+            )
         if not 0.0 < self.nu < 1.0:
             raise ValueError(f"nu must lie in (0, 1) (the defender is faster), got {self.nu!r}")
         if not 0.0 < self.phi < math.pi:
@@ -106,6 +153,12 @@ class GameParams:
         n = self.num_attackers
         if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral) or n < 1:
             raise ValueError(f"num_attackers must be an integer >= 1, got {n!r}")
+        if n > MAX_ATTACKERS:
+            raise ValueError(
+                f"num_attackers must be <= 2**24 = {MAX_ATTACKERS}, got {n!r}: observations "
+                "hold the attackers remaining as a float32 fraction of num_attackers, from "
+                "which policies read the engagement index, exact only up to 2**24"
+            )
         object.__setattr__(self, "num_attackers", int(n))
         if self.arrival not in ARRIVAL_DISTRIBUTIONS:
             raise ValueError(
@@ -114,6 +167,13 @@ class GameParams:
         if self.max_engagement_time < self.dt:
             raise ValueError(
                 f"max_engagement_time must be >= dt ({self.dt!r}), got {self.max_engagement_time!r}"
+            )
+        per = self.max_engagement_time / self.dt
+        if per > MAX_ENGAGEMENT_STEPS:
+            raise ValueError(
+                f"dt={self.dt!r} with max_engagement_time={self.max_engagement_time!r}: up to "
+                f"{per:.3g} steps per engagement, more than {MAX_ENGAGEMENT_STEPS:.0e}; use a "
+                "larger dt or a smaller max_engagement_time"
             )
 
     # -- derived quantities (eq. alpha_beta_gamma, critical_times, critical_times_guard)

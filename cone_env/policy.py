@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cone_env.core import as_real_actions
 from cone_env.geometry import unit_rows
 from cone_env.params import GameParams
 
@@ -161,7 +162,10 @@ def radial_until_sensed(obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     without information (Section II-B, "moves radially toward the target center until
     they sense the defender"). ``obs``: (n, 7) attacker observations; ``actions``: (n, 2)."""
     obs = np.asarray(obs, dtype=np.float64)
-    out = np.array(actions, dtype=np.float64).reshape(len(obs), 2)
+    n = len(obs)
+    # checked before any row is replaced: a NaN command must raise whether or not the
+    # attacker senses the defender (the core would see only the replaced rows)
+    out = as_real_actions(actions, (n, 2), "attacker action")
     blind = obs[:, 4] < 0.5
     if blind.any():
         own = obs[blind, 0:2]

@@ -6,7 +6,7 @@ one; all rules live there.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -14,7 +14,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import AgentSelector, wrappers
 
-from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, obs_bounds
+from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, as_real_actions, obs_bounds
 from cone_env.params import GameParams
 
 __all__ = ["AGENTS", "ConeDefenseParallelEnv", "env", "parallel_env", "raw_env"]
@@ -40,8 +40,10 @@ _DOC_TABLE = """
 
     Action of each agent: ``Box(-1, 1, (2,), float32)``, a velocity command as a
     fraction of the agent's maximum speed (1 for the defender, ``nu`` for the
-    attacker). A command of norm > 1 acts as its unit direction; NaN, inf or a wrong
-    shape raises ``ValueError``.
+    attacker). A command of norm > 1 acts as its unit direction; NaN, inf, a complex or
+    non-numeric value or a wrong shape raises ``ValueError`` naming the agent.
+    ``step()`` or ``render()`` before ``reset()`` raises ``RuntimeError`` (as Gymnasium's
+    order enforcing does); ``reset(seed)`` takes an integer >= 0 or None.
 
     Reward (zero-sum, the paper's J): +1 to the defender and -1 to the attacker on
     each capture, 0 otherwise. ``infos[agent]`` holds only integers: ``event``, the
@@ -116,8 +118,11 @@ class _ConeGame:
         return self.game.state()[0]
 
     def _reset_game(self, seed: int | None) -> None:
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
-            raise ValueError(f"seed must be an integer or None, got {seed!r}")
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
+            # (numpy's own message for a negative seed names no argument)
+            raise ValueError(f"seed must be an integer >= 0 or None, got {seed!r}")
         self.game.reset(None if seed is None else int(seed))
         self.cycles = 0
         self._refresh_obs()
@@ -151,14 +156,14 @@ class _ConeGame:
         return result, terminated, truncated
 
     @staticmethod
-    def _action(action: Any, agent: str) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"{agent} action must have shape (2,), got {a.shape}")
-        x, y = a.tolist()
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise ValueError(f"{agent} action must be finite, got {[x, y]}")
-        return a  # the norm is handled by the core
+    def _action(action: Any, agent: str, aec: bool = False) -> np.ndarray:
+        if aec and isinstance(action, dict):
+            # a parallel-env habit; numpy's message would be a bare TypeError
+            raise ValueError(
+                f"{agent} action must be an array of shape (2,), got a dict: the AEC env's "
+                "step() takes the action of the current agent (env.agent_selection) only"
+            )
+        return as_real_actions(action, (2,), f"{agent} action")  # the core scales the norm
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -166,6 +171,10 @@ class _ConeGame:
 
             logger.warn("You are calling render() without specifying render_mode.")
             return None
+        if not self.game.started:
+            # as Gymnasium's order enforcing (ResetNeeded) and PettingZoo's AEC wrapper
+            # do: before reset() there is no game to draw, only the zero state
+            raise RuntimeError("render() called before reset(); call reset() first")
         if self._renderer is None:  # closed earlier
             from cone_env.render import Renderer
 
@@ -224,7 +233,7 @@ class raw_env(_ConeGame, AECEnv):
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
             return
-        self._pending[AGENTS.index(agent)] = self._action(action, agent)
+        self._pending[AGENTS.index(agent)] = self._action(action, agent, aec=True)
         if self._selector.is_last():
             result, term, trunc = self._world_step(self._pending[0], self._pending[1])
             r = float(result.reward[0])
@@ -260,8 +269,15 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
         return {a: self._obs[a].copy() for a in self.agents}, self._infos(None)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if not self.game.started:
+            raise RuntimeError("step() called before reset(); call reset() first")
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
+        if not isinstance(actions, Mapping):
+            raise ValueError(
+                f"actions must be a dict of each agent's action, {{agent: array of shape "
+                f"(2,)}} for {self.agents}, got {type(actions).__name__}"
+            )
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for agents {missing}")

@@ -1,6 +1,6 @@
 """The speed benchmark: every figure measured in one run, so ratios are trustworthy.
 
-    python scripts/bench.py [--json results/bench.json] [--quick] [--skip NAME ...]
+    python scripts/bench.py [--json results/bench.json] [--quick | --smoke] [--skip NAME ...]
 
 Sections (``--skip`` takes their names): ``envs`` (AEC and parallel env under
 pre-sampled random actions, MPE simple_tag as an outside reference when
@@ -13,6 +13,11 @@ time per arrival), ``theory`` (scripts/bench_theory.py), ``sb3`` (PPO on the
 batched VecEnv and on DummyVecEnv, same hyperparameters). Each figure is
 printed beside its goal; wall time and the process's CPU time are both given
 where the machine may be shared.
+
+Sizes: the full run (minutes), ``--quick`` (shorter runs, about a minute: the core
+292 steps a round at batch 1024) and ``--smoke`` (every section's code on tiny
+workloads, one round, no batch 16384; seconds: what tests/test_bench_scripts.py
+runs, its figures say that the code runs, not how fast).
 """
 
 from __future__ import annotations
@@ -35,6 +40,14 @@ from cone_env.core import BatchGame, trial_seeds
 from cone_env.params import GameParams
 
 Row = dict[str, Any]
+SIZES = ("full", "quick", "smoke")
+
+
+def _pick(size: str, full: Any, quick: Any, smoke: Any) -> Any:
+    """The value of a workload knob at run size ``size`` (one of :data:`SIZES`)."""
+    return {"full": full, "quick": quick, "smoke": smoke}[size]
+
+
 # the sibling benchmark modules (bench_theory, bench_numba)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -92,11 +105,11 @@ def aec_rate(n_joint: int) -> tuple[float, float, int]:
     return _timed(aec)
 
 
-def bench_envs(quick: bool) -> list[Row]:
+def bench_envs(size: str) -> list[Row]:
     """The AEC and the parallel env, alternating for three rounds (medians; every
     round in the JSON)."""
     rows = []
-    n_joint = 20_000 if quick else 100_000
+    n_joint = _pick(size, 100_000, 20_000, 500)
     acts = _env_actions(n_joint)
 
     def par() -> int:
@@ -110,7 +123,7 @@ def bench_envs(quick: bool) -> list[Row]:
 
     aec: list[tuple[float, float]] = []
     parallel: list[tuple[float, float]] = []
-    for _ in range(3):
+    for _ in range(_pick(size, 3, 3, 1)):
         for out, run in ((aec, lambda: aec_rate(n_joint)), (parallel, lambda: _timed(par))):
             wall, cpu, steps = run()
             out.append((steps / wall, steps / cpu))
@@ -121,17 +134,17 @@ def bench_envs(quick: bool) -> list[Row]:
         rows.append(
             _rounds_row(name, [r for r, _ in rates], "steps/s", goal, [c for _, c in rates])
         )
-    try:
-        from mpe2 import simple_tag_v3
-    except ImportError:
+    simple_tag = _mpe_simple_tag()
+    if simple_tag is None:
         rows.append(
             _row("MPE simple_tag (mpe2 not installed)", float("nan"), "steps/s", "reference")
         )
     else:
         n = n_joint // 10
+        name = simple_tag.__name__.rpartition(".")[2]
 
         def mpe() -> int:
-            env = simple_tag_v3.parallel_env(continuous_actions=True)
+            env = simple_tag.parallel_env(continuous_actions=True)
             env.reset(seed=0)
             for _ in range(n):
                 if not env.agents:
@@ -142,7 +155,7 @@ def bench_envs(quick: bool) -> list[Row]:
         wall, cpu, steps = _timed(mpe)
         rows.append(
             _row(
-                "MPE simple_tag_v3 parallel env (reference), joint steps/s",
+                f"MPE {name} parallel env (reference), joint steps/s",
                 steps / wall,
                 "steps/s",
                 "reference",
@@ -150,6 +163,19 @@ def bench_envs(quick: bool) -> list[Row]:
             )
         )
     return rows
+
+
+def _mpe_simple_tag() -> Any:
+    """mpe2's simple_tag module, the newest version the installed mpe2 has (mpe2 1.2
+    has simple_tag_v4 only; asking for v3 alone read as "mpe2 not installed"), or None."""
+    import importlib
+
+    for version in ("v4", "v3"):
+        try:
+            return importlib.import_module(f"mpe2.simple_tag_{version}")
+        except ImportError:
+            continue
+    return None
 
 
 # ------------------------------------------------------------------------ core
@@ -171,17 +197,18 @@ def core_rate(p: GameParams, b: int, budget: float) -> tuple[float, float, int]:
     return _timed(run)
 
 
-def bench_core(quick: bool) -> list[Row]:
+def bench_core(size: str) -> list[Row]:
     """The core at each batch size; at 1024 and 16384 five rounds, each followed by the
     numba reference (when installed), reported as medians with every round in the JSON:
     this VM's speed drifts within seconds, and alternating keeps the ratio fair."""
     rows = []
     p = GameParams()
-    budget = 3e5 if quick else 3e6  # env-steps per batch size and round
-    numba, diff = _numba_reference(p)
-    for b in (1, 64, 1024, 16384):
+    budget = _pick(size, 3e6, 3e5, 5e3)  # env-steps per batch size and round
+    numba, diff = _numba_reference(p, size == "smoke")
+    # (smoke: no 16384, whose reset alone takes seconds; 1024 runs the same code)
+    for b in (1, 64, 1024) if size == "smoke" else (1, 64, 1024, 16384):
         rates, cpu_rates, refs = [], [], []
-        for _ in range(5 if b >= 1024 else 1):
+        for _ in range(5 if b >= 1024 and size != "smoke" else 1):
             wall, cpu, steps = core_rate(p, b, budget)
             rates.append(steps / wall)
             cpu_rates.append(steps / cpu)
@@ -212,33 +239,34 @@ def bench_core(quick: bool) -> list[Row]:
     return rows
 
 
-def _numba_reference(p: GameParams) -> tuple[Any, float]:
+def _numba_reference(p: GameParams, small: bool = False) -> tuple[Any, float]:
     """scripts/bench_numba.py and its largest position difference from the core over a
-    checking run (0: the same bits); ``(None, nan)``, with a note, when numba is not
-    installed (it is in the bench extra)."""
+    checking run (0: the same bits; ``small``: a short one); ``(None, nan)``, with a
+    note, when numba is not installed (it is in the bench extra)."""
     try:
         import bench_numba
     except ImportError:
         print("  (numba not installed: no compiled reference)", file=sys.stderr)
         return None, float("nan")
-    diff, _ = bench_numba.check(p)  # (raises if the outcomes differ)
+    kw = {"batch": 64, "steps": 250} if small else {}
+    diff, _ = bench_numba.check(p, **kw)  # (raises if the outcomes differ)
     return bench_numba, diff
 
 
 # ------------------------------------------------------------------- evaluator
-def bench_evaluator(quick: bool) -> list[Row]:
+def bench_evaluator(size: str) -> list[Row]:
     from cone_env.evaluate import evaluate
     from cone_env.registry import make_policy
 
     rows = []
-    trials, arrivals = (100, 20) if quick else (100, 200)
+    trials, arrivals = _pick(size, (100, 200), (100, 20), (8, 2))
     evaluate("analytic", "analytic", trials=2, attackers=2)  # build the theory tables
     results: dict[int | str, Any] = {}
     walls: dict[int | str, list[float]] = {1: [], "auto": []}
     # one process, then the trials shared among one forked process per core (the
     # default of cone-eval run), alternating for three rounds; the result is the same
     # bit for bit
-    for _ in range(3 if not quick else 1):
+    for _ in range(_pick(size, 3, 1, 1)):
         for workers in (1, "auto"):
             wall, _, res = _timed(
                 lambda w=workers: evaluate(
@@ -256,7 +284,7 @@ def bench_evaluator(quick: bool) -> list[Row]:
                 f"evaluator analytic vs analytic, {trials} x {arrivals}, {label}, wall time",
                 walls[workers],
                 "s",
-                "< 10 s" if not quick and workers != 1 else "",
+                "< 10 s" if size == "full" and workers != 1 else "",
                 capture_pct=res.summary()[0],
                 workers=res.workers,
             )
@@ -277,9 +305,9 @@ def bench_evaluator(quick: bool) -> list[Row]:
         and one.env_steps == many.env_steps
     ):
         raise AssertionError("the worker processes changed the result")
-    rows += _evaluator_parts(trials, 50 if not quick else arrivals)
+    rows += _evaluator_parts(trials, 50 if size == "full" else arrivals)
     # the same policies through the AEC env, one game at a time
-    p = GameParams(num_attackers=3 if quick else 10)
+    p = GameParams(num_attackers=_pick(size, 10, 3, 1))
     pol = {r: make_policy("analytic", r, p) for r in ("defender", "attacker")}
     for q in pol.values():
         q.reset(1, [0])
@@ -361,7 +389,7 @@ def _evaluator_parts(trials: int, arrivals: int) -> list[Row]:
 
 
 # -------------------------------------------------------------------- planning
-def bench_planning(quick: bool) -> list[Row]:
+def bench_planning(size: str) -> list[Row]:
     from cone_env.agents import AnalyticDefender
 
     from cone_env.theory import stackelberg_full, stackelberg_simplified
@@ -377,7 +405,7 @@ def bench_planning(quick: bool) -> list[Row]:
     kw = {"unsensed": True, "refine": False, "tau_step": p.dt}  # what the defender calls
     stackelberg_simplified(p, xd, ta, **kw)
     for b in (100, 1):
-        reps = 20 if b == 100 else 3
+        reps = 1 if size == "smoke" else 20 if b == 100 else 3
         wall, _, _ = _timed(
             lambda b=b, reps=reps: [
                 stackelberg_simplified(p, xd[i : i + b], ta[i : i + b], **kw)
@@ -393,7 +421,7 @@ def bench_planning(quick: bool) -> list[Row]:
                 "< 1 ms (batch)" if b > 1 else "",
             )
         )
-    m = 5 if quick else 20
+    m = _pick(size, 20, 5, 2)
     wall, _, _ = _timed(lambda: stackelberg_full(p, xd[:m], ta[:m], tau_step=p.dt))
     rows.append(
         _row(
@@ -407,7 +435,8 @@ def bench_planning(quick: bool) -> list[Row]:
     from cone_env.evaluate import evaluate
 
     d = AnalyticDefender(p)
-    evaluate(d, "analytic", trials=100, attackers=5 if quick else 20, seed=0)
+    trials, arrivals = _pick(size, (100, 20), (100, 5), (10, 2))
+    evaluate(d, "analytic", trials=trials, attackers=arrivals, seed=0)
     rows.append(
         _row(
             "defender planning inside the evaluator (batch = arrivals per step)",
@@ -421,14 +450,15 @@ def bench_planning(quick: bool) -> list[Row]:
 
 
 # ----------------------------------------------------------------------- theory
-def bench_theory_section(quick: bool) -> list[Row]:
+def bench_theory_section(size: str) -> list[Row]:
     import bench_theory
 
-    return [_row(n, v, u, g) for n, v, u, g in bench_theory.measure()]
+    # (--quick keeps the full theory figures, as before --smoke existed)
+    return [_row(n, v, u, g) for n, v, u, g in bench_theory.measure(quick=size == "smoke")]
 
 
 # -------------------------------------------------------------------------- sb3
-def bench_sb3(quick: bool) -> list[Row]:
+def bench_sb3(size: str) -> list[Row]:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -437,11 +467,12 @@ def bench_sb3(quick: bool) -> list[Row]:
     from cone_env.vec_env import ConeVecEnv
 
     torch.set_num_threads(1)
-    n_envs, steps = 16, (8_192 if quick else 65_536)
+    n_envs, steps = _pick(size, (16, 65_536), (16, 8_192), (4, 256))
+    small = size == "smoke"  # (one short rollout and one epoch of updates)
     kw = {
-        "n_steps": 256,
-        "batch_size": 1024,
-        "n_epochs": 4,
+        "n_steps": 32 if small else 256,
+        "batch_size": 64 if small else 1024,
+        "n_epochs": 1 if small else 4,
         "verbose": 0,
         "seed": 0,
         "device": "cpu",
@@ -473,7 +504,7 @@ def bench_sb3(quick: bool) -> list[Row]:
     return rows
 
 
-SECTIONS: dict[str, Callable[[bool], list[Row]]] = {
+SECTIONS: dict[str, Callable[[str], list[Row]]] = {
     "envs": bench_envs,
     "core": bench_core,
     "evaluator": bench_evaluator,
@@ -488,18 +519,23 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
-    ap.add_argument("--quick", action="store_true", help="smaller runs (a smoke test)")
+    size = ap.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="smaller runs (about a minute)")
+    size.add_argument(
+        "--smoke", action="store_true", help="tiny runs of every section (a test, seconds)"
+    )
     ap.add_argument(
         "--skip", nargs="*", default=[], choices=list(SECTIONS), help="sections to skip"
     )
     args = ap.parse_args(argv)
+    run_size = "smoke" if args.smoke else "quick" if args.quick else "full"
     rows: list[Row] = []
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     for name, fn in SECTIONS.items():
         if name in args.skip:
             continue
         print(f"[{name}]", file=sys.stderr, flush=True)
-        for r in fn(args.quick):
+        for r in fn(run_size):
             r["section"] = name
             rows.append(r)
             # (rates measured in rounds: the best round too, what the code does when the
@@ -518,6 +554,7 @@ def main(argv: list[str] | None = None) -> int:
         "cpus": os.cpu_count(),
         "load_average_at_start": load0,
         "quick": args.quick,
+        "size": run_size,
         "command": " ".join(["python", "scripts/bench.py", *(argv or sys.argv[1:])]),
     }
     if args.json is not None:

@@ -1,6 +1,8 @@
 """The limit: a hand-written loop of the core's step, compiled with numba.
 
-    python scripts/bench_numba.py            # check it against the core, then time both
+    python scripts/bench_numba.py [--quick]  # check it against the core, then time it
+
+``--quick``: a short check and timing run (seconds; its figures are a smoke test).
 
 Issue 7 asks how far the numpy core is from a compiled loop of the same game. This
 module is that reference and nothing else: no part of the package uses it (one numpy
@@ -19,13 +21,14 @@ its entry angles (the core's benchmark draws new ones), which is rare and cheap.
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 
 import numpy as np
 from numba import njit
 
-from cone_env.core import _UNIT2, BatchGame, trial_seeds
+from cone_env.core import _UNIT2, EVENT_NAMES, BatchGame, trial_seeds
 from cone_env.geometry import _EPS, _ON_WALL, APEX_RADIUS
 from cone_env.params import GameParams
 
@@ -241,15 +244,24 @@ def rate(params: GameParams, batch: int, budget: float = 3e6) -> float:
     return n * batch / (time.perf_counter() - t0)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--quick", action="store_true", help="a short run (a smoke test)")
+    args = ap.parse_args(argv)
+    # the quick run goes through the same check and timing with small batches
+    batch, steps = (64, 250) if args.quick else (512, 400)
+    batches, budget = ((1024,), 1e5) if args.quick else ((1024, 16384), 3e6)
     p = GameParams()
     for phi in (p.phi, 2.5):
-        print(
-            f"phi={phi:.3f}: max |numba - core| position difference {check(p.replace(phi=phi)):.3g}"
-        )
-    for b in (1024, 16384):
-        print(f"numba loop, batch {b}: {rate(p, b):.3e} env-steps/s")
+        diff, counts = check(p.replace(phi=phi), batch, steps)
+        ends = ", ".join(f"{EVENT_NAMES[e]} {int(counts[e])}" for e in range(1, len(counts)))
+        print(f"phi={phi:.3f}: max |numba - core| position difference {diff:.3g} ({ends})")
+    for b in batches:
+        print(f"numba loop, batch {b}: {rate(p, b, budget):.3e} env-steps/s")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -2,11 +2,16 @@
 Gymnasium view, same algorithm, hyperparameters, opponent, seed and step budget.
 
     python scripts/bench_train.py [--role defender] [--algo ppo] [--n-envs 16]
-        [--timesteps 65536] [--json results/bench_train.json]
+        [--timesteps 65536] [--json results/bench_train.json] [--quick]
 
 Two figures per VecEnv: env steps per second of ``model.learn`` (rollouts and
 gradient updates, what a training run pays) and of stepping the VecEnv alone with
 random actions (no network). Both run with one torch thread.
+
+``--quick``: the same runs, tiny (a smoke test, seconds; its figures mean little):
+unless given, 4 envs, 128 training steps, 256 env-only steps and 2 attackers per
+episode, and hyperparameters :data:`QUICK_HP` over the config's (one short rollout,
+one epoch).
 """
 
 from __future__ import annotations
@@ -28,6 +33,19 @@ from train import DEFAULT_CONFIG, build_env, build_model, load_config
 
 from cone_env.params import GameParams
 
+# sizes: (full run, --quick) for the flags left unset
+DEFAULTS = {
+    "n_envs": (16, 4),
+    "timesteps": (65536, 128),  # (--quick: one rollout of 32 steps x 4 envs)
+    "env_steps": (65536, 256),
+    "train_attackers": (10, 2),
+}
+# --quick: hyperparameters for a tiny run (the others stay the config's)
+QUICK_HP: dict[str, dict[str, Any]] = {
+    "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
+    "sac": {"buffer_size": 1000, "learning_starts": 64, "batch_size": 64},
+}
+
 
 def _env_only(env: Any, steps: int, seed: int) -> float:
     rng = np.random.default_rng(seed)
@@ -48,17 +66,27 @@ def main() -> None:
     ap.add_argument("--role", choices=("defender", "attacker"), default="defender")
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     ap.add_argument("--opponent", default="analytic")
-    ap.add_argument("--n-envs", type=int, default=16)
-    ap.add_argument("--timesteps", type=int, default=65536, help="steps of model.learn per VecEnv")
-    ap.add_argument("--env-steps", type=int, default=65536, help="steps of the env-only figure")
-    ap.add_argument("--train-attackers", type=int, default=10)
+    ap.add_argument("--n-envs", type=int, default=None, help="default 16 (--quick: 4)")
+    ap.add_argument(
+        "--timesteps", type=int, default=None, help="steps of model.learn per VecEnv (65536)"
+    )
+    ap.add_argument(
+        "--env-steps", type=int, default=None, help="steps of the env-only figure (65536)"
+    )
+    ap.add_argument("--train-attackers", type=int, default=None, help="default 10 (--quick: 2)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--config", default=str(DEFAULT_CONFIG))
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--quick", action="store_true", help="tiny runs (a smoke test)")
     args = ap.parse_args()
+    for name, (full, quick) in DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, quick if args.quick else full)
     torch.set_num_threads(1)
 
     hp, _ = load_config(Path(args.config), args.role, args.algo)
+    if args.quick:
+        hp.update(QUICK_HP[args.algo])
     params = GameParams(num_attackers=args.train_attackers)
     rows: dict[str, dict[str, float]] = {}
     for vec in ("batched", "dummy"):

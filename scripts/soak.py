@@ -1,6 +1,7 @@
 """Soak benchmark: long runs through the AEC env and the evaluator, watching memory.
 
     nice -n 10 python scripts/soak.py [--env-steps 1500000] [--eval-runs 12] [--json PATH]
+    python scripts/soak.py --quick     # the same phases, tiny (a smoke test, seconds)
 
 Phases (``--skip aec`` / ``--skip evaluator`` leaves one out):
 
@@ -23,6 +24,10 @@ moves with the allocator's arenas). A least-squares slope over the post-warm-up
 samples is printed too, per million steps. Exit status: 0 if every phase passes.
 
 ``--no-tracemalloc`` runs about three times faster and watches RSS only.
+
+``--quick`` changes the defaults (flags given still win) to 4,000 AEC steps, 3
+evaluator runs of 2 x 2 and 3 checkpoints: it runs every phase, sample and verdict,
+but says nothing about memory over long runs.
 """
 
 from __future__ import annotations
@@ -267,15 +272,26 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
         raise
 
 
+# defaults of the sizes: (full run, --quick)
+SIZES = {
+    "env_steps": (1_500_000, 4_000),
+    "eval_runs": (12, 3),
+    "eval_trials": (20, 2),
+    "eval_attackers": (20, 2),
+    "checkpoints": (10, 3),
+}
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--env-steps", type=int, default=1_500_000, help="AEC env.step calls")
+    ap.add_argument("--quick", action="store_true", help="tiny runs of every phase (a test)")
+    ap.add_argument("--env-steps", type=int, default=None, help="AEC env.step calls (1500000)")
     ap.add_argument("--attackers", type=int, default=5, help="engagements per AEC episode")
     ap.add_argument("--max-cycles", type=int, default=2000, help="AEC truncation (world steps)")
-    ap.add_argument("--eval-runs", type=int, default=12, help="repeated evaluator runs")
-    ap.add_argument("--eval-trials", type=int, default=20)
-    ap.add_argument("--eval-attackers", type=int, default=20)
-    ap.add_argument("--checkpoints", type=int, default=10, help="memory samples per phase")
+    ap.add_argument("--eval-runs", type=int, default=None, help="repeated evaluator runs (12)")
+    ap.add_argument("--eval-trials", type=int, default=None, help="default 20")
+    ap.add_argument("--eval-attackers", type=int, default=None, help="default 20")
+    ap.add_argument("--checkpoints", type=int, default=None, help="memory samples per phase (10)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tolerance-mib", type=float, default=1.0, help="tracemalloc growth allowed")
     ap.add_argument("--rss-tolerance-mib", type=float, default=16.0, help="RSS growth allowed")
@@ -283,6 +299,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--skip", nargs="*", default=[], choices=sorted(PHASES))
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args(argv)
+    for name, (full, quick) in SIZES.items():
+        if getattr(args, name) is None:
+            setattr(args, name, quick if args.quick else full)
     for name in ("env_steps", "attackers", "max_cycles", "eval_runs", "eval_trials"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1")

@@ -555,16 +555,19 @@ def test_no_warning_when_the_assumptions_hold(monkeypatch) -> None:
         AnalyticAttacker(PAPER.replace(phi=3.1))
 
 
-def test_a_step_grid_without_tangent_engagements_still_plans() -> None:
+def test_a_step_grid_without_tangent_engagements_still_plans(monkeypatch) -> None:
     """Both Assumptions hold (rho_t / rho_a = 80), but the tangent engagement times
     [tau1*, tau2*] (width 2 gamma rho_a = 0.031) contain no multiple of dt = 0.05, so
     no engagement of the simplified set is possible in the simulation: planning must
     not crash, report every arrival as not capturable and restart (a documented limit
-    of the discrete-time defender; with dt = 0.01 the window holds step times)."""
+    of the discrete-time defender; with dt = 0.01 the window holds step times), and
+    the defender warns of it when built."""
     p = PAPER.replace(nu=0.15, rho_a=0.1, max_engagement_time=100.0)
     assert p.assumptions().all_hold
     assert math.floor(p.tau2 / p.dt) < math.ceil(p.tau1 / p.dt)  # the premise
-    res = evaluate("analytic", "analytic", p, trials=4, attackers=2, seed=0)
+    monkeypatch.setattr(defender_module, "_WARNED", set())
+    with pytest.warns(UserWarning, match="no capture on the step grid"):
+        res = evaluate("analytic", "analytic", p, trials=4, attackers=2, seed=0)
     assert not res.policy_logs["defender"]["capturable"].any()
     assert (res.outcomes != Event.TIMEOUT).all()
     fine = p.replace(dt=0.01, capture_radius=0.01)
@@ -574,14 +577,16 @@ def test_a_step_grid_without_tangent_engagements_still_plans() -> None:
 
 
 def _random_params(rng: np.random.Generator) -> GameParams:
+    r0, rho_a = float(rng.uniform(0.5, 10.0)), float(rng.uniform(0.1, 3.0))
     return GameParams(
-        r0=float(rng.uniform(0.5, 10.0)),
-        rho_a=float(rng.uniform(0.1, 3.0)),
+        r0=r0,
+        rho_a=rho_a,
         rho_t=float(rng.uniform(0.5, 12.0)),
         nu=float(rng.uniform(0.05, 0.95)),
         phi=float(rng.choice([rng.uniform(0.02, math.pi - 0.02), 0.02, math.pi - 0.02])),
         dt=float(rng.uniform(0.05, 0.2)),
-        capture_radius=float(rng.uniform(0.01, 0.3)),
+        # (at most rho_a: a capture disc beyond the sensing disc is invalid)
+        capture_radius=min(float(rng.uniform(0.01, 0.3)), rho_a),
         num_attackers=2,
         max_engagement_time=float(rng.uniform(3.0, 12.0)),
     )

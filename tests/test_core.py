@@ -285,8 +285,9 @@ def test_the_earliest_event_in_the_step_wins(xd0, ud, xa0, ua, radius, first) ->
 
 def test_a_tie_between_capture_and_breach_goes_to_capture() -> None:
     # defender resting at the apex, capture radius equal to the target radius: the
-    # attacker reaches the capture disc and the target at the same instant
-    kw = {"dt": 0.1, "capture_radius": 6.0, "r0": 6.0, "num_attackers": 2}
+    # attacker reaches the capture disc and the target at the same instant (a sensing
+    # radius as large, since the capture disc must lie inside the sensing disc)
+    kw = {"dt": 0.1, "capture_radius": 6.0, "r0": 6.0, "rho_a": 6.0, "num_attackers": 2}
     g = _game(5, **kw)
     g.pos[1, 0] = [6.03, 0.0]
     res = g.step(_one(0.0, 0.0), _one(-1.0, 0.0))

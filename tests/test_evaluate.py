@@ -19,7 +19,15 @@ from conftest import RUN_KEYS
 
 import cone_env
 from cone_env.core import BatchGame, Event, trial_seeds
-from cone_env.evaluate import EvalResult, evaluate, mean_ci95, resolve_workers, t_quantile_975
+from cone_env.evaluate import (
+    CI_METHOD,
+    EvalResult,
+    capture_ci95,
+    evaluate,
+    mean_ci95,
+    resolve_workers,
+    t_quantile_975,
+)
 from cone_env.params import GameParams
 from cone_env.policy import Policy, policy_seeds
 from cone_env.registry import make_policy
@@ -245,9 +253,10 @@ def test_to_dict_has_the_documented_keys_and_consistent_values(mixed: EvalResult
     per = d["per_trial_capture_pct"]
     assert d["capture_pct_mean"] == pytest.approx(statistics.fmean(per))
     lo, hi = d["capture_pct_ci95"]
-    assert len(d["capture_pct_ci95"]) == 2 and lo <= d["capture_pct_mean"] <= hi
-    half = t_quantile_975(len(per) - 1) * statistics.stdev(per) / math.sqrt(len(per))
-    assert (lo, hi) == pytest.approx((d["capture_pct_mean"] - half, d["capture_pct_mean"] + half))
+    assert len(d["capture_pct_ci95"]) == 2 and 0.0 <= lo <= d["capture_pct_mean"] <= hi <= 100.0
+    # the capture interval (checked against its definition in tests/test_faults_cli.py)
+    assert (lo, hi) == capture_ci95(np.array(per), 9)[1]
+    assert d["capture_pct_ci95_method"] == CI_METHOD
     for key in ("captures", "breaches", "evasions", "timeouts"):
         assert d[key] == mixed.counts[key]
     assert d["captures"] + d["breaches"] + d["evasions"] + d["timeouts"] == 12 * 9

@@ -94,7 +94,11 @@ def test_engagement_time_shorter_than_a_step_rejected() -> None:
 
 
 def test_boundary_values_just_inside_are_accepted() -> None:
-    p = GameParams(nu=1e-9, phi=math.pi - 1e-9, dt=1e-6, capture_radius=1e-9, num_attackers=1)
+    # (capture_radius: its lower limit, 2**-20 (r0 + rho_t), see MIN_CAPTURE_RADIUS_REL)
+    p = GameParams(
+        nu=1e-9, phi=math.pi - 1e-9, dt=1e-6, capture_radius=2**-20 * 14, num_attackers=1,
+        max_engagement_time=1.0,  # (at most 1e6 steps an engagement, MAX_ENGAGEMENT_STEPS)
+    )
     assert p.nu == 1e-9 and p.num_attackers == 1
     GameParams(nu=1 - 1e-12, phi=1e-9)
 

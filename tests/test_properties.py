@@ -25,7 +25,7 @@ params_st = st.builds(
     nu=st.floats(0.05, 0.95),
     phi=st.floats(0.02, math.pi - 0.02),
     dt=st.floats(0.01, 0.2),
-    capture_radius=st.floats(0.01, 0.3),
+    capture_radius=st.floats(0.01, 0.1),  # <= rho_a: inside the sensing disc
     num_attackers=st.integers(1, 4),
     max_engagement_time=st.floats(0.5, 5.0),
 )

@@ -32,7 +32,9 @@ def geometry_key(params: GameParams) -> GeometryKey:
 
 def params_from_key(key: GeometryKey) -> GameParams:
     r0, rho_a, rho_t, nu, phi = key
-    return GameParams(r0=r0, rho_a=rho_a, rho_t=rho_t, nu=nu, phi=phi)
+    # the tables depend on the geometry only; capture_radius = rho_a is valid for every
+    # geometry that some valid GameParams has (the default 0.05 is not when rho_a < 0.05)
+    return GameParams(r0=r0, rho_a=rho_a, rho_t=rho_t, nu=nu, phi=phi, capture_radius=rho_a)
 
 
 def as_array(name: str, x: object, *, allow_inf: bool = False) -> np.ndarray:

@@ -28,7 +28,13 @@ from cone_env.theory.capture import capture_point, capture_table, capture_table_
 from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact, tangent_theta
 from cone_env.theory.reach import ENGAGEMENTS, _tangent_param
 
-__all__ = ["TIE_TOL", "StackelbergResult", "stackelberg_full", "stackelberg_simplified"]
+__all__ = [
+    "MAX_CANDIDATES",
+    "TIE_TOL",
+    "StackelbergResult",
+    "stackelberg_full",
+    "stackelberg_simplified",
+]
 
 TIE_TOL = 1e-9
 """Values within this of the best are ties (broken toward the earliest tau); it absorbs the
@@ -75,6 +81,7 @@ class _TangentCandidates:
     ey: np.ndarray  # (n,)
     dx: np.ndarray  # (n,) rho_a u(theta): from the attacker to the engagement point
     dy: np.ndarray  # (n,)
+    front: bool = False  # the last candidate is the step grid's stand-in for (tau2*, pi)
 
 
 @functools.lru_cache(maxsize=64)
@@ -82,6 +89,7 @@ def _tangent_candidates(key: GeometryKey, n: int, tau_step: float = 0.0) -> _Tan
     """``n`` tangent engagements spread over theta, or with ``tau_step > 0`` every
     tangent engagement at a multiple of ``tau_step`` (a simulation's step grid)."""
     params = params_from_key(key)
+    front = False
     if tau_step > 0.0:
         k = np.arange(
             max(math.ceil(params.tau1 / tau_step - 1e-9), 1),  # not tau = 0
@@ -90,6 +98,8 @@ def _tangent_candidates(key: GeometryKey, n: int, tau_step: float = 0.0) -> _Tan
         tau = k * tau_step
         theta, valid = tangent_theta(params, tau)
         tau, theta = tau[valid], theta[valid]
+        tau_last = k[-1] * tau_step if k.size else 0.0
+        tau, theta, front = _with_front_candidate(params, tau, theta, tau_last)
     else:
         tau, theta = _tangent_param(params, np.linspace(0.0, 1.0, n))
     a = params.r_out - params.nu * tau
@@ -110,13 +120,84 @@ def _tangent_candidates(key: GeometryKey, n: int, tau_step: float = 0.0) -> _Tan
         y,
         params.rho_a * np.cos(theta),
         y,
+        front,
     )
+
+
+def _with_front_candidate(
+    params: GameParams, tau: np.ndarray, theta: np.ndarray, tau_last: float
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The step grid's tangent candidates ``(tau, theta)`` plus the engagement straight
+    ahead of the attacker (theta = pi) at ``tau_last``, the last grid time <= tau2*, and
+    whether it was added.
+
+    The tangent set ends at (tau2*, theta = pi), which a step grid only hits by chance,
+    and near it theta_tan(tau) ~ pi - c sqrt(tau2* - tau) moves fast: the grid's last
+    tangent angles are ~ sqrt(dt) short of pi (pi - 0.14 at the paper's dt). Their
+    engagement points are then ~ 0.14 rho_a off the attacker's radial line, outside a
+    cone narrower than about 1 degree, so in such a cone the grid had no candidate in
+    the cone at all and the defender gave up on every arrival. The theta = pi
+    engagement at ``tau_last`` is the grid's stand-in for that end point: its AC is the
+    tangent one moved out by nu (tau2* - tau_last), so it guards the target with that
+    margin (it is in S_engage if the escape condition holds, which the caller tests
+    exactly where the tangent bound does not cover it). It is not itself tangent, so
+    :func:`stackelberg_simplified` takes it only for an arrival for which no tangent
+    candidate is feasible: wherever the grid holds one, the choice is eq.
+    stackelberg2's over the tangent candidates alone, as before.
+    """
+    if tau_last <= 0.0 or (tau.size and tau[-1] == tau_last and theta[-1] >= math.pi - 1e-12):
+        return tau, theta, False
+    # max |x| over its AC is |x_C| + r_C = a + (beta + gamma) rho_a: keep it only where
+    # the escape bound holds or the candidates get the exact escape test anyway
+    a = params.r_out - params.nu * tau_last
+    r_max = params.r_out + length_tol(params)
+    bound_ok = a + (params.beta + params.gamma) * params.rho_a <= r_max
+    if not bound_ok and params.capture_cone_radius <= r_max:
+        return tau, theta, False
+    return np.append(tau, tau_last), np.append(theta, math.pi), True
+
+
+MAX_CANDIDATES = 10**6
+"""Most tangent candidates per arrival (``n_candidates``, or the ``tau_step`` grid over
+[tau1*, tau2*]): checked before they are built, since a fine grid (``dt = 1e-9``: 6e9 of
+them) asks for tens of GiB. The search itself is cut into batches of
+:data:`_MAX_BATCH_ELEMENTS` elements whatever the number of arrivals."""
+
+_MAX_BATCH_ELEMENTS = 2**22
+"""Most elements of one (B, 2, n) array of :func:`stackelberg_simplified` (32 MiB): larger
+batches of arrivals are searched in parts, with the same result."""
 
 
 def _candidates(params: GameParams, n: int, tau_step: float | None) -> _TangentCandidates:
     if tau_step is not None and not (math.isfinite(tau_step) and tau_step > 0.0):
         raise ValueError(f"tau_step must be None or a finite number > 0, got {tau_step!r}")
+    if tau_step is None:
+        what, count = f"n_candidates={n!r}", float(n)
+    else:
+        span = params.tau2 - max(params.tau1, 0.0)
+        what = f"tau_step={tau_step!r} over tau1*..tau2* (a span of {span:.3g})"
+        count = span / tau_step
+    if count > MAX_CANDIDATES:
+        raise ValueError(
+            f"{what}: {count:.3g} tangent candidates, more than {MAX_CANDIDATES:.0e} (each "
+            f"array of the search would take {count * 16 / 2**30:.3g} GiB per arrival); use a "
+            "larger step (dt)"
+        )
     return _tangent_candidates(geometry_key(params), int(n), float(tau_step or 0.0))
+
+
+def _concat(parts: list[StackelbergResult]) -> StackelbergResult:
+    """The results of consecutive batches of arrivals as one."""
+    from dataclasses import fields
+
+    return StackelbergResult(
+        **{
+            f.name: None
+            if getattr(parts[0], f.name) is None
+            else np.concatenate([getattr(q, f.name) for q in parts])
+            for f in fields(StackelbergResult)
+        }
+    )
 
 
 def _canonical(xd0: np.ndarray, theta_a0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -196,7 +277,11 @@ def stackelberg_simplified(
     attacker's sensing disc until tau (see :func:`approach_unsensed`; Lemma 2 assumes it,
     but it fails for engagement points behind the attacker). ``tau_step``: take instead
     every tangent engagement at a multiple of it (a simulation's ``dt``), so that the
-    chosen circle is exactly tangent at a time the simulation visits.
+    chosen circle is exactly tangent at a time the simulation visits; for an arrival with
+    none of them feasible, also the grid's stand-in for the set's end point (tau2*,
+    theta = pi), the engagement straight ahead at the last grid time before tau2* (see
+    :func:`_with_front_candidate`: without it a cone narrower than about 1 degree had
+    no capturable arrival).
     ``capture_points=False`` skips the attacker's best responses (``capture_point`` is
     then None), for a defender that only needs its own plan. For a defender moving in
     discrete steps: ``via_centre_slack`` is extra path length a path through the centre
@@ -209,6 +294,28 @@ def stackelberg_simplified(
     B = xd0.shape[0]
     xd, ta, flip = _canonical(xd0, theta_a0)
     cand = _candidates(params, n_candidates, tau_step)
+    if B > 1 and 2 * B * cand.tau.size > _MAX_BATCH_ELEMENTS:
+        # many arrivals on a fine grid: search them in batches (rows are independent)
+        rows = max(1, _MAX_BATCH_ELEMENTS // (2 * cand.tau.size))
+        kw = {
+            "engagement": engagement,
+            "lemma3": lemma3,
+            "nonconvex": nonconvex,
+            "n_candidates": n_candidates,
+            "refine": refine,
+            "force": force,
+            "unsensed": unsensed,
+            "tau_step": tau_step,
+            "capture_points": capture_points,
+            "via_centre_slack": via_centre_slack,
+            "sense_margin": sense_margin,
+        }
+        return _concat(
+            [
+                stackelberg_simplified(params, xd0[i : i + rows], theta_a0[i : i + rows], **kw)
+                for i in range(0, B, rows)
+            ]
+        )
     if cand.tau.size == 0:  # a step grid that holds no tangent engagement at all
         z, zb, pts = np.zeros(B), np.zeros(B, dtype=bool), np.zeros((B, 2))
         return StackelbergResult(
@@ -259,6 +366,10 @@ def stackelberg_simplified(
         rate = cand.dx * (ddx / t + params.nu) + sg * cand.dy * (ddy / t)
         ok &= (rate <= tol - sense_margin) & start_ok[:, None, None]
     feasible = ok & (deficit <= tol)
+    if cand.front:
+        # the grid's stand-in for (tau2*, pi) only where no tangent candidate is
+        # feasible (see _with_front_candidate)
+        feasible[:, :, -1] &= ~feasible[:, :, :-1].reshape(B, -1).any(axis=1)[:, None]
     capturable = feasible.reshape(B, -1).any(axis=1)
     v = np.where(feasible, value, -np.inf).reshape(B, -1)
     forced = np.zeros(B, dtype=bool)
