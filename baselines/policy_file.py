@@ -12,6 +12,10 @@ and the other entries are the arrays the kind needs:
 * ``mlp``: ``W0, b0, W1, b1, ...`` (a multilayer perceptron, ``tanh`` between
   layers, linear output), ``feat_mean``, ``feat_std`` (input standardisation,
   applied to the features named by ``meta["features"]``, see :func:`features`);
+  ``meta["architecture"]`` repeats the layer sizes and activation, and
+  ``meta["observation_space"]``/``meta["action_space"]`` the spaces it was made
+  for; ``meta["action_clip"]`` (optional) clips each output to ``[-c, c]`` (SB3's
+  ``predict`` does so for the converted models);
 * ``parametric``: ``theta`` (the parameters of ``meta["family"]``, see
   :mod:`cone_env.baselines.parametric`).
 
@@ -27,6 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cone_env.core import obs_bounds
 from cone_env.geometry import dot2
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, radial_until_sensed
@@ -46,9 +51,11 @@ __all__ = [
 FORMAT = "cone-env-policy"
 VERSION = 1
 
-FEATURE_SETS = ("obs6", "geometric", "memory")
-"""``obs6``: observation columns 0-5 (column 6, attackers remaining, is left out: its
-scale is the episode's length, which differs between training and evaluation).
+FEATURE_SETS = ("obs", "obs6", "geometric", "memory")
+"""``obs``: the observation as it is, all 7 columns (the input of SB3 models, see
+:func:`cone_env.baselines.sb3.policy_file_from_sb3`). ``obs6``: observation columns
+0-5 (column 6, attackers remaining, is left out: its scale is the episode's length,
+which differs between training and evaluation).
 ``geometric``: ``obs6`` plus the relative position of the other player, its distance,
 and both players' radius and angle (angles divided by the cone half-angle), all from
 the same observation. ``memory``: ``geometric`` plus what the policy saw earlier in
@@ -101,9 +108,11 @@ class Featurizer:
 
 
 def features(obs: np.ndarray, params: GameParams, feature_set: str) -> np.ndarray:
-    """Stateless model inputs ``(n, k)`` from observations ``(n, 7)``: ``obs6`` or
-    ``geometric`` (see :data:`FEATURE_SETS`; ``memory`` needs a :class:`Featurizer`)."""
+    """Stateless model inputs ``(n, k)`` from observations ``(n, 7)``: ``obs``, ``obs6``
+    or ``geometric`` (see :data:`FEATURE_SETS`; ``memory`` needs a :class:`Featurizer`)."""
     o = np.asarray(obs, dtype=np.float64)
+    if feature_set == "obs":
+        return o
     base = o[:, 0:6]
     if feature_set == "obs6":
         return base
@@ -137,11 +146,22 @@ def save_policy_file(path: str | Path, meta: dict[str, Any], arrays: dict[str, n
         raise ValueError("'meta' is reserved for the description")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    full = {"format": FORMAT, "version": VERSION, **meta}
     out = {k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()}
+    full = {"format": FORMAT, "version": VERSION, **meta}
+    if meta["kind"] == "mlp":  # what the arrays are, readable without loading them
+        n = sum(1 for k in out if k.startswith("W"))
+        sizes = [int(out["W0"].shape[0])] + [int(out[f"W{i}"].shape[1]) for i in range(n)]
+        full.setdefault("architecture", {"layers": sizes, "activation": "tanh"})
+        full.setdefault("observation_space", _space_json(*obs_bounds()))
+        full.setdefault("action_space", _space_json(-np.ones(2), np.ones(2)))
     with path.open("wb") as f:
         np.savez(f, meta=np.array(json.dumps(full, sort_keys=True)), **out)
     return path
+
+
+def _space_json(low: np.ndarray, high: np.ndarray) -> dict[str, Any]:
+    return {"type": "Box", "shape": [len(low)], "dtype": "float32",
+            "low": [float(v) for v in low], "high": [float(v) for v in high]}
 
 
 def read_policy_file(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -184,6 +204,7 @@ class MLPPolicy(Policy):
         feature_set: str = "geometric",
         radial: bool = False,
         path: str = "",
+        action_clip: float | None = None,
     ) -> None:
         super().__init__(params, role)
         self.featurizer = Featurizer(params, feature_set)
@@ -200,6 +221,9 @@ class MLPPolicy(Policy):
         self.feature_set = feature_set
         self.radial_until_sensed = bool(radial)
         self.path = path
+        if action_clip is not None and not (np.isfinite(action_clip) and action_clip > 0):
+            raise ValueError(f"action_clip must be None or finite and > 0, got {action_clip!r}")
+        self.action_clip = None if action_clip is None else float(action_clip)
 
     def reset(self, batch_size: int, seeds: Any = None) -> None:
         super().reset(batch_size, seeds)
@@ -218,6 +242,8 @@ class MLPPolicy(Policy):
             h = h @ w + b
             if i < len(self.layers) - 1:
                 h = np.tanh(h)
+        if self.action_clip is not None:
+            h = np.clip(h, -self.action_clip, self.action_clip)
         return h
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -244,9 +270,10 @@ def load_policy_file(path: str | Path, params: GameParams, role: str) -> Policy:
             mean, std = arrays["feat_mean"], arrays["feat_std"]
         except KeyError as e:
             raise ValueError(f"{path}: MLP array {e} missing") from e
+        clip = meta.get("action_clip")
         pol = MLPPolicy(
             params, role, layers, mean, std, str(meta.get("features", "geometric")), radial,
-            str(path),
+            str(path), None if clip is None else float(clip),
         )
     elif meta.get("kind") == "parametric":
         from cone_env.baselines.parametric import make_parametric

@@ -11,15 +11,19 @@ policy, model file, parameter, size) exit with status 2 and one line on stderr.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import shlex
 import sys
+import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
+
+from gymnasium.error import DependencyNotInstalled
 
 from cone_env import __version__
 from cone_env.params import GameParams
@@ -193,7 +197,16 @@ ROLE_POLICIES: dict[str, tuple[str, ...]] = {
 def _policy_help(role: str) -> str:
     return (
         f"{role} policy: {', '.join(ROLE_POLICIES[role])}, or a model file "
-        "(.npz policy file, or an SB3 .zip)"
+        "(.npz policy file, or an SB3 .zip with --trust-model)"
+    )
+
+
+def _trust(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="allow SB3 .zip models: they are unpickled, which runs any code the file "
+        "holds, so only for files you trust (.npz policy files never need it)",
     )
 
 
@@ -209,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
             "  bounds    the paper's lower/upper bounds on the capture % (Lemmas 4-5)\n"
             "  abstract  the abstract Monte-Carlo of Algorithm 1 (no dynamics)\n"
             "  paper     every experiment of the paper: figures, summary.json, REPORT.md\n"
-            "  render    an animation (GIF/MP4) of one episode\n\n"
+            "  render    an animation (GIF/MP4) of one episode\n"
+            "  convert   an SB3 .zip as a policy file that runs no code when loaded\n\n"
             "Policies (--defender/--attacker SPEC): "
             + ", ".join(POLICY_NAMES[:4])
             + ",\n  "
@@ -238,16 +252,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="evaluate a defender against an attacker in full dynamics",
         description=(
             "Play T trials of N sequential arrivals (all trials stepped together) and report\n"
-            "the capture percentage (mean over trials, Student-t 95% CI) and the outcomes.\n\n"
-            "JSON keys: defender, attacker, capture_pct_mean, capture_pct_ci95 [lo, hi],\n"
-            "captures, breaches, evasions, timeouts, per_trial_capture_pct (T values),\n"
-            "curve_mean (capture % after each arrival, N values), params, seed, trials,\n"
-            "attackers, env_steps (steps simulated, all trials), wall_s, workers (processes),\n"
-            "env_steps_per_s, version."
+            "the capture percentage (mean over trials, 95% CI) and the outcomes.\n\n"
+            "The 95% CI (method 'wilson-deff') is the Wilson score interval of the capture\n"
+            "proportion with the effective sample size of the spread between trials and the\n"
+            "Student-t quantile (T-1 df): it stays within [0, 100], is close to the Student-t\n"
+            "interval of the mean for large runs, and needs >= 2 trials (else n/a, JSON null).\n\n"
+            "JSON keys: defender, attacker, capture_pct_mean, capture_pct_ci95 [lo, hi] or null,\n"
+            "capture_pct_ci95_method, captures, breaches, evasions, timeouts,\n"
+            "per_trial_capture_pct (T values), curve_mean (capture % after each arrival,\n"
+            "N values), params, seed, trials, attackers, env_steps (steps simulated, all\n"
+            "trials), wall_s, workers (processes), env_steps_per_s, version."
         ),
     )
     p.add_argument("--defender", default="analytic", metavar="SPEC", help=_policy_help("defender"))
     p.add_argument("--attacker", default="analytic", metavar="SPEC", help=_policy_help("attacker"))
+    _trust(p)
     _common(p)
     p.add_argument("--json", metavar="PATH", help="write the result as JSON ('-' for stdout)")
     p.add_argument(
@@ -286,7 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
             "theta_max(r) of the defender's (Lemma 3); the defender then sits at the capture\n"
             "point of its Stackelberg engagement, and a breach restarts it at the centre.\n\n"
             "JSON keys (those of 'run' that apply; every non-capture is a breach, no env_steps):\n"
-            "capture_pct_mean, capture_pct_ci95, captures, breaches, evasions, timeouts,\n"
+            "capture_pct_mean, capture_pct_ci95 (the CI of 'run': wilson-deff),\n"
+            "capture_pct_ci95_method, captures, breaches, evasions, timeouts,\n"
             "per_trial_capture_pct, curve_mean, forced, params, seed, trials, attackers,\n"
             "wall_s, version; plus the bounds (p_star, q_star, lower_pct, upper_pct, ...)."
         ),
@@ -355,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--defender", default="analytic", metavar="SPEC", help=_policy_help("defender"))
     p.add_argument("--attacker", default="analytic", metavar="SPEC", help=_policy_help("attacker"))
+    _trust(p)
     p.add_argument(
         "--attackers", type=_positive_int, default=5, metavar="N", help="arrivals in the episode"
     )
@@ -380,6 +401,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_game_flags(p)
     _quiet(p)
+
+    # convert
+    p = sub.add_parser(
+        "convert",
+        formatter_class=_Formatter,
+        help="write a trusted SB3 .zip as a policy file that runs no code when loaded",
+        description=(
+            "Read an SB3 PPO/A2C model (unpickled: pass --trust-model only for a file you\n"
+            "trust) and write its deterministic actor as a .npz policy file (arrays and\n"
+            "JSON, nothing executed on load), which plays the same actions."
+        ),
+    )
+    p.add_argument("model", metavar="MODEL.zip", help="the SB3 model")
+    p.add_argument("out", metavar="OUT.npz", help="the policy file to write")
+    p.add_argument("--role", required=True, choices=("defender", "attacker"))
+    p.add_argument("--name", default="", help="the policy's name (default: OUT's stem)")
+    _trust(p)
     return ap
 
 
@@ -388,13 +426,15 @@ def _progress(args: argparse.Namespace) -> bool:
     return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
-def _make_policies(defender: str, attacker: str, params: GameParams) -> tuple[Any, Any]:
+def _make_policies(
+    defender: str, attacker: str, params: GameParams, trusted: bool = False
+) -> tuple[Any, Any]:
     from cone_env.registry import make_policy
 
     out = []
     for spec, role in ((defender, "defender"), (attacker, "attacker")):
         try:
-            out.append(make_policy(spec, role, params))
+            out.append(make_policy(spec, role, params, trusted=trusted))
         except ValueError as e:
             raise UserError(f"--{role} {spec}: {e}") from None
     return out[0], out[1]
@@ -420,6 +460,71 @@ def _check_output(path: str | None, flag: str, *, figure: bool = False) -> None:
                 f"{flag} {path}: unknown figure format {p.suffix or '(none)'!r}; "
                 f"use one of {', '.join('.' + k for k in sorted(kinds))}"
             )
+    if path in _RESERVED:
+        raise UserError(f"{flag} {path}: also the path of {_RESERVED[path][0]}")
+    # Make the temporary file beside the target now, not after the work: os.access passes
+    # for root where no file can be made (/proc, a read-only mount), so only trying tells.
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix, dir=p.parent)
+    except OSError as e:
+        raise UserError(
+            f"{flag} {path}: cannot create a file in {p.parent} ({e.strerror or e})"
+        ) from None
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600; give the usual permissions
+    _RESERVED[path] = (flag, Path(tmp))
+
+
+_RESERVED: dict[str, tuple[str, Path]] = {}
+"""Output path -> (its flag, the temporary file :func:`_check_output` made beside it), until
+:func:`_output` moves the file into place or :func:`_discard_outputs` removes it."""
+
+
+@contextlib.contextmanager
+def _output(path: str) -> Iterator[Path]:
+    """A temporary file for ``path``'s content, moved onto ``path`` (``os.replace``) when the
+    block succeeds, removed when it fails: the one :func:`_check_output` made, else a new one
+    (:func:`~cone_env.figures.atomic_path`). A failure to write names ``path``, not the
+    temporary file."""
+    if path not in _RESERVED:  # not checked up front (the files of cone-eval paper)
+        from cone_env.figures import atomic_path
+
+        with atomic_path(path) as tmp:
+            yield tmp
+        return
+    flag, tmp = _RESERVED[path]
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except OSError as e:
+        raise UserError(f"{flag} {path}: cannot write ({e.strerror or e})") from None
+    finally:
+        del _RESERVED[path]
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+
+
+def _discard_outputs() -> None:
+    """Remove the temporary files of outputs never written (the command failed)."""
+    for _, tmp in _RESERVED.values():
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+    _RESERVED.clear()
+
+
+def _check_size(params: GameParams, trials: int = 1, *, steps: bool = True) -> None:
+    """Refuse a run too large for memory or time before any work
+    (:func:`cone_env.evaluate.check_size`: engagements, and with ``steps`` the steps per
+    engagement)."""
+    from cone_env.evaluate import check_size
+
+    try:
+        check_size(params, trials, steps=steps)
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def _write_json(obj: dict[str, Any], path: str) -> None:
@@ -427,9 +532,7 @@ def _write_json(obj: dict[str, Any], path: str) -> None:
     if path == "-":
         sys.stdout.write(text)
         return
-    from cone_env.figures import atomic_path
-
-    with atomic_path(path) as tmp:
+    with _output(path) as tmp:
         tmp.write_text(text)
 
 
@@ -439,8 +542,23 @@ def _close(fig: Any) -> None:
     close_figure(fig)
 
 
+def _save_figure(fig: Any, path: str) -> None:
+    """Save ``fig`` to ``path`` through its reserved file (as the figures' ``path=`` would)
+    and close it."""
+    try:
+        with _output(path) as tmp:
+            fig.savefig(tmp, dpi=150, bbox_inches="tight")
+    finally:
+        _close(fig)
+
+
 def _pct(x: float) -> str:
     return f"{x:6.2f}"
+
+
+def _ci_text(ci: Sequence[float] | None) -> str:
+    """A capture-percentage interval as printed (None: the JSON's 'cannot be computed')."""
+    return "n/a (needs >= 2 trials)" if ci is None else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
 
 
 # --------------------------------------------------------------------------- commands
@@ -454,9 +572,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from cone_env.evaluate import evaluate
 
     params = _game_params(args)
+    _check_size(params, args.trials)
     _check_output(args.json, "--json")
     _check_output(args.plot, "--plot", figure=True)
-    pol_d, pol_a = _make_policies(args.defender, args.attacker, params)
+    pol_d, pol_a = _make_policies(args.defender, args.attacker, params, args.trust_model)
     res = evaluate(
         pol_d,
         pol_a,
@@ -468,14 +587,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     res.defender, res.attacker = args.defender, args.attacker
     d = res.to_dict()
-    m, (lo, hi) = d["capture_pct_mean"], d["capture_pct_ci95"]
+    m = d["capture_pct_mean"]
     n_eng = res.trials * res.attackers
     lines = [
         f"{args.defender} (defender) vs {args.attacker} (attacker): "
         f"{res.trials} trials x {res.attackers} arrivals, seed {args.seed}",
         f"params: {params.short()}, dt={params.dt:g}, capture_radius={params.capture_radius:g}",
         "",
-        f"  capture %     {_pct(m)}   95% CI [{lo:.2f}, {hi:.2f}]",
+        f"  capture %     {_pct(m)}   95% CI {_ci_text(d['capture_pct_ci95'])}",
     ]
     for k in ("captures", "breaches", "evasions", "timeouts"):
         lines.append(f"  {k:<12}{d[k]:>8}   ({100.0 * d[k] / n_eng:.1f}% of {n_eng} engagements)")
@@ -497,9 +616,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             res.curve,
             bounds=True,
             title=f"{args.defender} (defender) vs {args.attacker} (attacker)   [{params.short()}]",
-            path=args.plot,
         )
-        _close(fig)
+        _save_figure(fig, args.plot)
     return 0
 
 
@@ -508,6 +626,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
     from cone_env.experiments import theory_bounds
 
     params = _game_params(args)
+    _check_size(params, steps=False)  # the bound curves are N long
     _check_output(args.json, "--json")
     b = theory_bounds(params, args.attackers)
     a = params.assumptions()
@@ -537,6 +656,7 @@ def cmd_abstract(args: argparse.Namespace) -> int:
     from cone_env.experiments import abstract_run, abstract_to_dict, theory_bounds
 
     params = _game_params(args)
+    _check_size(params, args.trials, steps=False)  # no dynamics: dt plays no part
     _check_output(args.json, "--json")
     _check_output(args.plot, "--plot", figure=True)
     t0 = time.perf_counter()
@@ -554,7 +674,7 @@ def cmd_abstract(args: argparse.Namespace) -> int:
                 f"arrivals, seed {args.seed}   [{params.short()}]",
                 "",
                 f"  capture %     {_pct(d['capture_pct_mean'])}   95% CI "
-                f"[{d['capture_pct_ci95'][0]:.2f}, {d['capture_pct_ci95'][1]:.2f}]",
+                f"{_ci_text(d['capture_pct_ci95'])}",
                 f"  captures    {d['captures']:>8}   "
                 f"({100.0 * d['captures'] / n_eng:.1f}% of {n_eng})",
                 f"  breaches    {d['breaches']:>8}",
@@ -570,9 +690,9 @@ def cmd_abstract(args: argparse.Namespace) -> int:
         from cone_env.figures import fig_capture_percentage
 
         fig = fig_capture_percentage(
-            params, n_trials=args.trials, n_arrivals=args.attackers, result=mc, path=args.plot
+            params, n_trials=args.trials, n_arrivals=args.attackers, result=mc
         )
-        _close(fig)
+        _save_figure(fig, args.plot)
     return 0
 
 
@@ -584,6 +704,10 @@ def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
     trials = args.trials or (QUICK["trials"] if args.quick else 100)
     attackers = args.attackers or (QUICK["attackers"] if args.quick else 200)
     angles = args.angles or list(QUICK["angles_deg"] if args.quick else PAPER_ANGLES_DEG)
+    try:  # the sizes, before the directory and the ~25 runs
+        _check_size(GameParams(num_attackers=attackers), trials)
+    except ValueError as e:
+        raise UserError(f"invalid game parameter: {e}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
@@ -591,8 +715,10 @@ def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"--out {out}: cannot create the directory ({e.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise UserError(f"--out {out}: cannot write in this directory")
+    try:  # make a file there now (os.access passes for root where none can be made)
+        tempfile.TemporaryFile(dir=out).close()
+    except OSError as e:
+        raise UserError(f"--out {out}: cannot write in this directory ({e.strerror})") from None
     progress = _progress(args)
     command = shlex.join([PROG, *argv])
     run = run_paper(
@@ -639,8 +765,9 @@ def _paper_figures(run: PaperRun, quick: bool) -> list[tuple[str, Callable[[], A
         {
             "label": st["label"],
             "mean": [r["capture_pct_mean"] for r in st["full"]],
-            "ci_low": [r["capture_pct_ci95"][0] for r in st["full"]],
-            "ci_high": [r["capture_pct_ci95"][1] for r in st["full"]],
+            # (None with one trial: nothing drawn)
+            "ci_low": [(r["capture_pct_ci95"] or [math.nan] * 2)[0] for r in st["full"]],
+            "ci_high": [(r["capture_pct_ci95"] or [math.nan] * 2)[1] for r in st["full"]],
             "abstract": [r["capture_pct_mean"] for r in st["abstract"]],
         }
         for st in s["angle_sweep"]["sets"]
@@ -740,15 +867,15 @@ def cmd_render(args: argparse.Namespace) -> int:
                 '(or "cone-env[render]"), or write a .gif'
             ) from None
     params = _game_params(args)
+    _check_size(params)
     _check_output(args.out, "--out")
-    pol_d, pol_a = _make_policies(args.defender, args.attacker, params)
+    pol_d, pol_a = _make_policies(args.defender, args.attacker, params, args.trust_model)
     from cone_env.core import trial_seeds
-    from cone_env.figures import atomic_path
     from cone_env.render import Renderer
 
     try:
         renderer = Renderer(params, "rgb_array", fps=args.fps, size=args.size)
-    except ImportError as e:  # gymnasium's DependencyNotInstalled (pygame missing)
+    except DependencyNotInstalled as e:  # pygame missing
         raise UserError(str(e)) from None
     game_seed = trial_seeds(args.seed, 1)[0]
     every = args.every
@@ -757,7 +884,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             steps = _play(params, pol_d, pol_a, game_seed, None, bar)
         every = max(1, math.ceil(steps / args.max_frames))
     n_frames = 0
-    with _bar(args, params.num_attackers, "rendering") as bar, atomic_path(out) as tmp:
+    with _bar(args, params.num_attackers, "rendering") as bar, _output(args.out) as tmp:
         if ext == ".gif":
             writer = iio.imopen(tmp, "w", plugin="pillow")
             kw: dict[str, Any] = {"duration": 1000.0 / args.fps, "loop": 0, "is_batch": False}
@@ -851,6 +978,29 @@ def _play(
 
 
 # ------------------------------------------------------------------------------ main
+def cmd_convert(args: argparse.Namespace) -> int:
+    from cone_env.baselines.sb3 import load_model, policy_file_from_sb3
+
+    if not args.out.endswith(".npz"):
+        raise UserError(f"OUT {args.out}: a policy file ends in .npz")
+    try:
+        model = load_model(args.model, trusted=args.trust_model)
+        command = shlex.join(["cone-eval", "convert", args.model, args.out, "--role", args.role,
+                              "--trust-model"])
+        path = policy_file_from_sb3(model, args.out, args.role, name=args.name, command=command)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    print(f"wrote {path}")
+    return 0
+
+
+# the optional packages behind each extra, for a one-line error when one is missing
+EXTRAS = {
+    "matplotlib": "render", "imageio": "render", "PIL": "render", "imageio_ffmpeg": "render",
+    "pygame": "render", "stable_baselines3": "train", "torch": "train",
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cone-eval`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -871,9 +1021,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_abstract(args)
         if args.command == "paper":
             return cmd_paper(args, argv)
+        if args.command == "convert":
+            return cmd_convert(args)
         return cmd_render(args)
     except UserError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except DependencyNotInstalled as e:  # gymnasium's, raised by the renderer
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as e:
+        top = (e.name or "").split(".")[0]
+        if top not in EXTRAS:
+            raise
+        print(f'{PROG}: error: this needs {top}: pip install "cone-env[{EXTRAS[top]}]"',
+              file=sys.stderr)
         return 2
     except OSError as e:  # e.g. the disk filled up while writing
         print(f"{PROG}: error: {e}", file=sys.stderr)
@@ -881,6 +1043,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        _discard_outputs()  # the temporary files of outputs the command did not write
 
 
 if __name__ == "__main__":

@@ -6,12 +6,17 @@ Gymnasium glue with a batch of one and :class:`cone_env.vec_env.ConeVecEnv` its
 SB3 ``VecEnv`` glue with a batch of many.
 
 Registered on ``import cone_env`` as ``cone_env/Defender-v0`` and
-``cone_env/Attacker-v0``. Keyword arguments: ``opponent`` (a policy name or SB3
-model path, default ``"analytic"``), ``params`` and/or any :class:`GameParams`
-field (e.g. ``num_attackers=10``), ``max_episode_steps`` (None: episodes end
-only when all attackers have played), ``radial_until_sensed``,
+``cone_env/Attacker-v0``, with ``max_episode_steps=5000`` (Gymnasium's
+``TimeLimit``) and, unless ``params`` or ``num_attackers`` says otherwise, 10
+attackers per episode (:data:`VIEW_ATTACKERS`); ``gym.make_vec`` builds the batched
+:class:`cone_env.gym_vector.RoleVectorEnv`. Keyword arguments: ``opponent`` (a policy
+name, a committed model's name or a model path, default ``"analytic"``), ``params``
+and/or any :class:`GameParams` field (e.g. ``num_attackers=200``),
+``max_episode_steps`` (the env's own limit; None: episodes end only when all
+attackers have played), ``radial_until_sensed``,
 ``distance_shaping``, ``path_shaping`` and ``shaping_gamma`` (see
-:class:`RoleGame`; off by default), ``render_mode``.
+:class:`RoleGame`; off by default), ``trusted`` (load an SB3 ``.zip`` opponent, which
+unpickles it and so can run code from the file; off by default), ``render_mode``.
 
 Episodes *terminate* when the last attacker's engagement ends and are
 *truncated* by ``max_episode_steps``. An engagement that times out is part of
@@ -27,14 +32,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, obs_bounds
+from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, as_real_actions, obs_bounds
 from cone_env.geometry import dot2
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, policy_seeds, radial_until_sensed
 from cone_env.registry import make_policy
 
 __all__ = [
+    "MAX_EPISODE_STEPS",
     "ROLE_OPTIONS",
+    "VIEW_ATTACKERS",
     "AttackerEnv",
     "DefenderEnv",
     "RoleGame",
@@ -51,9 +58,33 @@ ROLE_OPTIONS = (
     "distance_shaping",
     "shaping_gamma",
     "path_shaping",
+    "trusted",
 )
 """Keyword arguments of the Gymnasium views and the VecEnv that are :class:`RoleGame`
 options; every other keyword is a :class:`GameParams` field."""
+
+
+VIEW_ATTACKERS = 10
+"""Attackers per episode of the single-agent views when neither ``params`` nor
+``num_attackers`` is given: episodes of a few thousand steps, which RL libraries log
+and learn from (the paper's 200 make a random-policy episode about 38,000 steps).
+The game is otherwise the paper's; ``num_attackers=200`` or ``params=PAPER_PARAMS``
+gives the paper's episodes."""
+
+MAX_EPISODE_STEPS = 5000
+"""``max_episode_steps`` the Gymnasium ids are registered with: about twice the
+length of an analytic-opponent episode of :data:`VIEW_ATTACKERS` attackers (about
+240 steps each), so the limit only ends episodes a policy stalls."""
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as an int (or None); anything numpy would reject or truncate is refused."""
+    if seed is None:
+        return None
+    # (bool is an int, and 1.5 used to act as seed 1)
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    return int(seed)
 
 
 def make_role_game(
@@ -64,8 +95,11 @@ def make_role_game(
     kwargs: dict[str, Any],
 ) -> RoleGame:
     """A :class:`RoleGame` from an env's keyword arguments (options by name, the rest
-    game-parameter overrides)."""
+    game-parameter overrides; without ``params`` or ``num_attackers``, episodes of
+    :data:`VIEW_ATTACKERS` attackers)."""
     options = {k: kwargs.pop(k) for k in ROLE_OPTIONS if k in kwargs}
+    if params is None:
+        kwargs.setdefault("num_attackers", VIEW_ATTACKERS)
     return RoleGame(role, opponent, GameParams.resolve(params, **kwargs), batch_size, **options)
 
 
@@ -111,6 +145,7 @@ class RoleGame:
         distance_shaping: float = 0.0,
         shaping_gamma: float = 1.0,
         path_shaping: float = 0.0,
+        trusted: bool = False,
     ) -> None:
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
@@ -130,8 +165,10 @@ class RoleGame:
             ("path_shaping", path_shaping),
             ("shaping_gamma", shaping_gamma),
         ):
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+            # a real number first: np.isfinite of a string raises a TypeError naming no field
+            real = isinstance(v, (int, float, np.integer, np.floating))
+            if isinstance(v, (bool, np.bool_)) or not real or not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite real number >= 0, got {v!r}")
         self.distance_shaping = float(distance_shaping)
         self.path_shaping = float(path_shaping)
         self.shaping_gamma = float(shaping_gamma)
@@ -139,15 +176,31 @@ class RoleGame:
         self.other = ROLES[1 - ROLES.index(role)]
         self.params = params
         self.game = BatchGame(params, batch_size)
-        self.opponent = make_policy(opponent, self.other, params)
+        self.opponent = make_policy(opponent, self.other, params, trusted=trusted)
         self.opponent.reset(batch_size)
         self.max_episode_steps = max_episode_steps
+        self._np_randoms: list[np.random.Generator | None] = [None] * batch_size
         self._sign = 1.0 if role == "defender" else -1.0
         self._own = ROLES.index(role)
 
     @property
     def batch_size(self) -> int:
         return self.game.batch_size
+
+    def episode_seeds(self, rows: Sequence[int], seeds: Sequence[int | None]) -> list[int]:
+        """Game seeds of new episodes of ``rows``, as :meth:`SingleAgentEnv.reset` derives
+        them: a seed (re)starts the row's generator, ``None`` continues it, and each
+        episode's game seed is the generator's next draw. So row ``i`` of a vector env
+        plays the episodes of a Gymnasium view reset with the same seeds."""
+        out = []
+        for i, s in zip(rows, seeds, strict=True):
+            s = check_seed(s)
+            if s is not None:
+                self._np_randoms[i] = np.random.default_rng(s)
+            elif self._np_randoms[i] is None:
+                self._np_randoms[i] = np.random.default_rng()
+            out.append(int(self._np_randoms[i].integers(2**63 - 1)))  # type: ignore[union-attr]
+        return out
 
     def reset(self, seeds: Sequence[int | None], mask: np.ndarray | None = None) -> np.ndarray:
         """Reset the games in ``mask`` (all by default); returns all learner observations."""
@@ -166,7 +219,7 @@ class RoleGame:
         """One step of every game: (obs, reward, terminated, truncated, core result)."""
         obs = self.game.observe()
         opp = self.opponent.act(obs[1 - self._own])
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 2)
+        actions = as_real_actions(actions, (self.batch_size, 2), f"{self.role} action")
         if self.radial_until_sensed:
             actions = radial_until_sensed(obs[self._own], actions)
         u_d, u_a = (actions, opp) if self._own == 0 else (opp, actions)
@@ -180,8 +233,8 @@ class RoleGame:
         terminated = res.terminated
         if self.max_episode_steps is None:
             truncated = np.zeros(self.batch_size, dtype=bool)
-        else:
-            truncated = ~terminated & ~self.game.done & (self.game.steps >= self.max_episode_steps)
+        else:  # as Gymnasium's TimeLimit: truncated at the limit, even if it also terminates
+            truncated = self.game.steps >= self.max_episode_steps
         return self.observe(), reward, terminated, truncated, res
 
     def _potential(self) -> np.ndarray:
@@ -240,7 +293,7 @@ class SingleAgentEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
+        super().reset(seed=check_seed(seed))
         # the game's own generator is seeded from Gymnasium's, so reset(seed) fixes
         # the episode and later unseeded resets continue reproducibly
         game_seed = int(self.np_random.integers(2**63 - 1))
@@ -254,9 +307,7 @@ class SingleAgentEnv(gym.Env):
             raise RuntimeError("step() called before reset()")
         if self.core.game.done[0]:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"{self.role} action must have shape (2,), got {a.shape}")
+        a = as_real_actions(action, (2,), f"{self.role} action")
         obs, reward, term, trunc, res = self.core.step(a[None])
         if self._renderer is not None:
             self._renderer.record(self.core.game, res)
@@ -289,8 +340,18 @@ class AttackerEnv(SingleAgentEnv):
 
 
 def register_envs() -> None:
-    """Register the Gymnasium IDs (Gymnasium 1.x ignores entry points)."""
-    ids = (("cone_env/Defender-v0", "DefenderEnv"), ("cone_env/Attacker-v0", "AttackerEnv"))
-    for env_id, cls in ids:
+    """Register the Gymnasium ids (on ``import cone_env``).
+
+    Gymnasium 1.x loads no plugins, so a process that has not imported ``cone_env``
+    (a fresh subprocess or Ray worker) does not know the ids: there, write
+    ``"cone_env:cone_env/Defender-v0"``, which makes ``gym.make`` import it first.
+    """
+    for role in ("Defender", "Attacker"):
+        env_id = f"cone_env/{role}-v0"
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=f"cone_env.gym_env:{cls}")
+            gym.register(
+                id=env_id,
+                entry_point=f"cone_env.gym_env:{role}Env",
+                vector_entry_point=f"cone_env.gym_vector:make_{role.lower()}_vec",
+                max_episode_steps=MAX_EPISODE_STEPS,
+            )

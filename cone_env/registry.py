@@ -6,10 +6,12 @@ build their policies here.
 
 ``spec`` is a name of :data:`POLICY_NAMES`, the path of a policy file (``.npz``,
 :mod:`cone_env.baselines.policy_file`: arrays and a JSON description, nothing executed on
-load) or of a Stable-Baselines3 model (``.zip``), or a :class:`Policy`.
+load) or of a Stable-Baselines3 model (``.zip``, loaded only with ``trusted=True``: it
+is unpickled, which runs code), or a :class:`Policy`.
 ``learned`` is the best committed model of the role, listed in
-``baselines/models/learned.json`` (resolved inside the installed package, so it
-works from any working directory).
+``baselines/models/learned.json``; every committed model is a spec by its name too
+(``defender_cma``, ``attacker_ppo_8m``, ... see :func:`committed_models`). Both are
+resolved inside the installed package, so they work from any working directory.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy
 
-__all__ = ["POLICY_NAMES", "learned_model_path", "make_policy"]
+__all__ = ["POLICY_NAMES", "committed_models", "learned_model_path", "make_policy"]
 
 POLICY_NAMES = (
     "analytic",
@@ -36,11 +38,20 @@ POLICY_NAMES = (
 )
 
 
-def learned_model_path(role: str) -> Path:
-    """The committed model that ``learned`` names for ``role`` (``learned.json``)."""
+def _models_dir() -> Path:
     import cone_env.baselines
 
-    models = Path(cone_env.baselines.__file__).resolve().parent / "models"
+    return Path(cone_env.baselines.__file__).resolve().parent / "models"
+
+
+def committed_models() -> dict[str, Path]:
+    """The policy files shipped with the package, by name (their file stem)."""
+    return {p.stem: p for p in sorted(_models_dir().glob("*.npz"))}
+
+
+def learned_model_path(role: str) -> Path:
+    """The committed model that ``learned`` names for ``role`` (``learned.json``)."""
+    models = _models_dir()
     index = models / "learned.json"
     try:
         entry = json.loads(index.read_text())[role]
@@ -90,18 +101,24 @@ def _registry() -> dict[str, Callable[[GameParams, str], Policy]]:
     }
 
 
-def _from_file(path: Path, params: GameParams, role: str) -> Policy:
+def _from_file(path: Path, params: GameParams, role: str, trusted: bool = False) -> Policy:
     if path.suffix == ".npz":
         from cone_env.baselines.policy_file import load_policy_file
 
         return load_policy_file(path, params, role)
     from cone_env.baselines.sb3 import SB3Policy
 
-    return SB3Policy.load(path, params, role)
+    return SB3Policy.load(path, params, role, trusted=trusted)
 
 
-def make_policy(spec: str | Path | Policy, role: str, params: GameParams) -> Policy:
-    """A policy from a name in ``POLICY_NAMES``, a model path, or a Policy."""
+def make_policy(
+    spec: str | Path | Policy, role: str, params: GameParams, *, trusted: bool = False
+) -> Policy:
+    """A policy from a name in ``POLICY_NAMES``, a model path, or a Policy.
+
+    ``trusted``: load an SB3 ``.zip`` (unpickled, so it can run code); without it a
+    zip is refused with a message saying why.
+    """
     if isinstance(spec, Policy):
         if spec.role != role:
             raise ValueError(f"policy {spec.name!r} plays {spec.role}, not {role}")
@@ -117,9 +134,13 @@ def make_policy(spec: str | Path | Policy, role: str, params: GameParams) -> Pol
     reg = _registry()
     if spec in reg:
         return reg[spec](params, role)
+    models = committed_models()
+    if spec in models:
+        return _from_file(models[spec], params, role)
     if spec.endswith((".zip", ".npz")) or Path(spec).exists():
-        return _from_file(Path(spec), params, role)
+        return _from_file(Path(spec), params, role, trusted)
     raise ValueError(
-        f"unknown policy {spec!r}: expected one of {', '.join(POLICY_NAMES)} "
-        "or the path of a model file (.npz policy file or SB3 .zip)"
+        f"unknown policy {spec!r}: expected one of {', '.join(POLICY_NAMES)}, a committed "
+        f"model ({', '.join(models)}) or the path of a model file (.npz policy file or "
+        "SB3 .zip)"
     )

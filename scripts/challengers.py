@@ -39,31 +39,30 @@ ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "baselines" / "models"
 START, END = "<!-- challengers:start -->", "<!-- challengers:end -->"
 
-# (row label, method, defender spec, attacker spec); model paths relative to the repo.
+# (row label, method, defender spec, attacker spec); committed models by name.
 # A defender challenger is compared with the analytic defender against the same
 # attacker, an attacker challenger with the analytic attacker against the analytic
 # defender.
-M = "baselines/models/"
 ROWS: list[tuple[str, str, str, str]] = [
     ("analytic pair (the paper's)", "-", "analytic", "analytic"),
     ("analytic-full (eq. stackelberg, repaired)", "full search", "analytic-full", "analytic"),
-    ("defender: DAgger (MLP, memory features)", "imitation", M + "defender_dagger.npz",
+    ("defender: DAgger (MLP, memory features)", "imitation", "defender_dagger",
      "analytic"),
-    ("defender: DAgger, then PPO", "imitation + RL", M + "defender_ft.npz", "analytic"),
-    ("defender: CMA-ES, intercept family", "gradient-free", M + "defender_cma.npz", "analytic"),
-    ("defender: PPO (curriculum, 14M steps)", "RL", M + "defender_ppo.zip", "analytic"),
+    ("defender: DAgger, then PPO", "imitation + RL", "defender_ft", "analytic"),
+    ("defender: CMA-ES, intercept family", "gradient-free", "defender_cma", "analytic"),
+    ("defender: PPO (curriculum, 14M steps)", "RL", "defender_ppo", "analytic"),
     ("pure-pursuit defender (paper's baseline)", "baseline", "pure-pursuit", "analytic"),
-    ("attacker: CMA-ES, scored family", "gradient-free", "analytic", M + "attacker_cma.npz"),
+    ("attacker: CMA-ES, scored family", "gradient-free", "analytic", "attacker_cma"),
     ("attacker: DAgger (MLP, memory features)", "imitation", "analytic",
-     M + "attacker_dagger.npz"),
-    ("attacker: PPO (radial until sensed, 3M steps)", "RL", "analytic", M + "attacker_ppo.zip"),
+     "attacker_dagger"),
+    ("attacker: PPO (radial until sensed, 3M steps)", "RL", "analytic", "attacker_ppo"),
     ("attacker: PPO (radial until sensed, 8M steps)", "RL", "analytic",
-     M + "attacker_ppo_8m.zip"),
+     "attacker_ppo_8m"),
     ("pure-evader attacker (paper's baseline)", "baseline", "analytic", "pure-evader"),
     ("analytic vs analytic-aware attacker", "-", "analytic", "analytic-aware"),
     ("defender: CMA-ES (paper-attacker optimum) vs aware", "gradient-free",
-     M + "defender_cma.npz", "analytic-aware"),
-    ("defender: CMA-ES, trained vs aware", "gradient-free", M + "defender_cma_aware.npz",
+     "defender_cma", "analytic-aware"),
+    ("defender: CMA-ES, trained vs aware", "gradient-free", "defender_cma_aware",
      "analytic-aware"),
     ("learned vs learned (the `learned` names)", "-", "learned", "learned"),
 ]
@@ -117,8 +116,10 @@ def run_rows(trials: int, attackers: int, seed: int, workers: int) -> list[dict[
 
 def table(rows: list[dict[str, Any]], command: str) -> str:
     out = [
-        f"`{command}` (paper parameters, the same seeds for every row; 95% Student-t "
-        "intervals over trials; exploitability: the paired per-trial difference with the "
+        f"`{command}` (paper parameters, the same seeds for every row; capture 95% "
+        "intervals: Wilson with the trials as clusters (`wilson-deff`, "
+        "`cone_env.evaluate.capture_ci95`); exploitability: the paired per-trial difference "
+        "(95% Student-t) with the "
         "analytic pairing the challenger deviates from, positive when it beats the analytic "
         "policy of its role).",
         "",

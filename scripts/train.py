@@ -50,7 +50,7 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing
 import gymnasium as gym  # noqa: E402
 import stable_baselines3 as sb3  # noqa: E402
 import torch  # noqa: E402
-from cone_env.baselines.sb3 import SB3Policy  # noqa: E402
+from cone_env.baselines.sb3 import UNTRUSTED, SB3Policy, policy_file_from_sb3  # noqa: E402
 from stable_baselines3.common.base_class import BaseAlgorithm  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback  # noqa: E402
 from stable_baselines3.common.vec_env import (  # noqa: E402
@@ -425,6 +425,9 @@ def train(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
         env.seed(args.seed + int(model.num_timesteps))
         print(f"resuming from {path} at step {model.num_timesteps}", flush=True)
     elif args.init_from:
+        if not args.trust_model:  # unpickling the start model runs code from the file
+            raise ValueError(UNTRUSTED.format(path=args.init_from).replace(
+                "trusted=True in Python, --trust-model on cone-eval", "--trust-model"))
         # a new run (its own step count) that starts from another run's weights and
         # hyperparameters, e.g. the next stage of a curriculum over game parameters;
         # the --hp given on this command line override the start's (SB3's load sets
@@ -489,6 +492,9 @@ def train(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
     if args.algo == "sac":
         model.save_replay_buffer(ckpt_dir / f"model_replay_buffer_{steps}_steps.pkl")
     model.save(out / "model.zip")
+    if args.algo in ("ppo", "a2c"):  # the same actor as a file that runs no code on load
+        policy_file_from_sb3(model, out / "model.npz", args.role, command=shlex.join(
+            ["python", "scripts/train.py", *argv]))
     env.close()
     train_s = wall - evaluator._eval_s
     summary = {
@@ -565,7 +571,13 @@ def make_parser() -> argparse.ArgumentParser:
         "--init-from",
         default=None,
         metavar="MODEL",
-        help="start a new run from this model's weights and hyperparameters (curricula)",
+        help="start a new run from this model's weights and hyperparameters (curricula); "
+        "an SB3 .zip, so it needs --trust-model",
+    )
+    ap.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="allow --init-from to unpickle its .zip (which runs code from the file)",
     )
     ap.add_argument("--quiet", action="store_true")
     return ap

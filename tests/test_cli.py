@@ -187,8 +187,11 @@ def _corrupt(tmp: Path) -> str:
         (["run", "--dt", "0"], "dt"),
         (["run", "--seed", "-1"], "--seed"),
         (["run", "--defender", "{tmp}/missing.zip"], "not found"),
-        (["run", "--attacker", "{tmp}/garbage.zip"], "not a readable"),
-        (["run", "--defender", "{corrupt}"], "not a readable"),
+        (["run", "--attacker", "{tmp}/garbage.zip", "--trust-model"], "not a readable"),
+        (["run", "--defender", "{corrupt}", "--trust-model"], "not a readable"),
+        (["run", "--defender", "{corrupt}"], "--trust-model"),
+        (["convert", "{corrupt}", "{tmp}/m.npz", "--role", "defender"], "--trust-model"),
+        (["convert", "{corrupt}", "{tmp}/m.zip", "--role", "defender"], ".npz"),
         (["run", "--json", "{tmp}"], "is a directory"),
         (["run", "--plot", "{tmp}/p.xyz"], "figure format"),
         (["bounds", "--rho-a", "0"], "rho_a"),
@@ -376,6 +379,7 @@ def test_run_with_an_sb3_model_file(tmp_path: Path, capsys: pytest.CaptureFixtur
     env.close()
     js = tmp_path / "m.json"
     argv = ["run", "--defender", str(path), "--attacker", "radial", "--trials", "2"]
+    argv.append("--trust-model")
     rc, _, err = cli(capsys, *argv, "--attackers", "2", "--json", str(js))
     assert rc == 0, err
     d = json.loads(js.read_text())

@@ -261,33 +261,37 @@ def test_make_policy_corrupt_model_file(tmp_path: Path) -> None:
     junk = tmp_path / "m1.zip"
     junk.write_bytes(b"PK\x03\x04 this is not really a zip archive" + bytes(range(256)))
     with pytest.raises(ValueError, match="not a readable"):
-        make_policy(str(junk), "defender", PAPER)
+        make_policy(str(junk), "defender", PAPER, trusted=True)
     truncated = tmp_path / "truncated.zip"
     good = tmp_path / "good.zip"
     with zipfile.ZipFile(good, "w") as zf:
         zf.writestr("data", json.dumps({"policy_class": "x"}))
     truncated.write_bytes(good.read_bytes()[:20])
-    with pytest.raises(ValueError):
-        make_policy(str(truncated), "attacker", PAPER)
+    with pytest.raises(ValueError, match="not a readable"):
+        make_policy(str(truncated), "attacker", PAPER, trusted=True)
     no_data = tmp_path / "no_data.zip"
     with zipfile.ZipFile(no_data, "w") as zf:
         zf.writestr("something_else", "1")
-    with pytest.raises(ValueError):
-        make_policy(str(no_data), "defender", PAPER)
+    with pytest.raises(ValueError, match="not a readable"):
+        make_policy(str(no_data), "defender", PAPER, trusted=True)
     bad_json = tmp_path / "bad_json.zip"
     with zipfile.ZipFile(bad_json, "w") as zf:
         zf.writestr("data", "{not json")
-    with pytest.raises(ValueError):
-        make_policy(str(bad_json), "defender", PAPER)
+    with pytest.raises(ValueError, match="not a readable"):
+        make_policy(str(bad_json), "defender", PAPER, trusted=True)
 
 
 def test_make_policy_zip_that_is_not_a_model(tmp_path: Path) -> None:
     """A well-formed zip with a JSON ``data`` entry that no SB3 algorithm can load."""
     fake = tmp_path / "fake.zip"
     with zipfile.ZipFile(fake, "w") as zf:
-        zf.writestr("data", json.dumps({"policy_class": "PPO"}))
-    with pytest.raises(ValueError, match="could not load"):
-        make_policy(str(fake), "defender", PAPER)
+        zf.writestr("data", json.dumps({"policy_class": "PPO", "clip_range": 0.2}))
+    with pytest.raises(ValueError, match=r"could not load .* as an SB3 PPO model"):
+        make_policy(str(fake), "defender", PAPER, trusted=True)
+    with zipfile.ZipFile(fake, "w") as zf:  # no field tells the algorithm
+        zf.writestr("data", json.dumps({"policy_class": "x"}))
+    with pytest.raises(ValueError, match="cannot tell which SB3 algorithm"):
+        make_policy(str(fake), "defender", PAPER, trusted=True)
 
 
 def test_evaluate_reports_a_corrupt_model_as_value_error(tmp_path: Path) -> None:

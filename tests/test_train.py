@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from cone_env.baselines.policy_file import MLPPolicy, load_policy_file, read_policy_file
 from cone_env.baselines.sb3 import SB3Policy, load_model
 
 from cone_env.params import GameParams
@@ -108,47 +109,52 @@ def test_cone_eval_run_loads_the_trained_model(defender_run: Path, tmp_path: Pat
 
     js = tmp_path / "out.json"
     model = str(defender_run / "model.zip")
-    argv = ["run", "--defender", model, "--attacker", "analytic"]
+    argv = ["run", "--defender", model, "--attacker", "analytic", "--trust-model"]
     status = cone_eval([*argv, "--trials", "3", "--attackers", "4", "--json", str(js), "--quiet"])
     assert status == 0
     d = json.loads(js.read_text())
     assert d["defender"] == model and d["trials"] == 3 and d["attackers"] == 4
     assert d["captures"] + d["breaches"] + d["evasions"] + d["timeouts"] == 12
     # the wrong role is a one-line user error, not a traceback
-    assert cone_eval(["run", "--attacker", model, "--trials", "1", "--attackers", "1"]) == 2
+    wrong = ["run", "--attacker", model, "--trials", "1", "--attackers", "1", "--trust-model"]
+    assert cone_eval(wrong) == 2
+    # and without --trust-model the zip is not opened at all
+    assert cone_eval([*argv[:-1], "--trials", "1", "--attackers", "1"]) == 2
 
 
 def test_evaluate_and_make_policy_accept_the_model_path(defender_run: Path) -> None:
     from cone_env.evaluate import evaluate
 
     path = str(defender_run / "model.zip")
-    pol = make_policy(path, "defender", GameParams())
+    pol = make_policy(path, "defender", GameParams(), trusted=True)
     assert isinstance(pol, SB3Policy) and pol.radial_until_sensed is False
-    res = evaluate(path, "radial", trials=2, attackers=3, seed=1)
+    res = evaluate(pol, "radial", trials=2, attackers=3, seed=1)
     assert res.outcomes.shape == (2, 3)
     with pytest.raises(ValueError, match="trained as defender"):
-        make_policy(path, "attacker", GameParams())
+        make_policy(path, "attacker", GameParams(), trusted=True)
+    with pytest.raises(ValueError, match="trusted=True"):
+        evaluate(path, "radial", trials=1, attackers=1)
 
 
 def test_save_load_gives_identical_deterministic_actions(
     defender_run: Path, tmp_path: Path
 ) -> None:
-    model = load_model(defender_run / "model.zip")
+    model = load_model(defender_run / "model.zip", trusted=True)
     obs = np.random.default_rng(0).uniform(-1, 1, (64, 7)).astype(np.float32)
     obs[:, 4:] = np.abs(obs[:, 4:])
     a1, _ = model.predict(obs, deterministic=True)
     model.save(tmp_path / "again.zip")
-    again = load_model(tmp_path / "again.zip")
+    again = load_model(tmp_path / "again.zip", trusted=True)
     a2, _ = again.predict(obs, deterministic=True)
     np.testing.assert_array_equal(a1, a2)
     # and through the policy protocol, as cone-eval plays it
     p = GameParams()
     np.testing.assert_array_equal(
         SB3Policy(model, p, "defender").act(obs),
-        SB3Policy.load(tmp_path / "again.zip", p, "defender").act(obs),
+        SB3Policy.load(tmp_path / "again.zip", p, "defender", trusted=True).act(obs),
     )
     # the in-memory model of the last checkpoint acts like the saved final model
-    last = load_model(defender_run / "checkpoints" / "model_2048_steps.zip")
+    last = load_model(defender_run / "checkpoints" / "model_2048_steps.zip", trusted=True)
     np.testing.assert_array_equal(last.predict(obs, deterministic=True)[0], a1)
 
 
@@ -158,7 +164,7 @@ def test_resume_keeps_the_step_count(tmp_path: Path) -> None:
     assert first["timesteps"] == 1024
     resumed = _run(out, "--resume", steps=2048)
     assert resumed["resumed_from"] == 1024 and resumed["timesteps"] == 2048
-    assert load_model(out / "model.zip").num_timesteps == 2048
+    assert load_model(out / "model.zip", trusted=True).num_timesteps == 2048
     assert [int(r["timesteps"]) for r in _rows(out / "evaluations.csv")] == [0, 1024, 2048]
     assert len((out / "command.txt").read_text().splitlines()) == 2
     assert (out / "config_resume.yaml").is_file()
@@ -172,7 +178,7 @@ def test_same_seed_same_result(tmp_path: Path) -> None:
         _run(tmp_path / name, steps=1024, seed=seed)
         for name, seed in (("a", 3), ("b", 3), ("c", 4))
     ]
-    models = [load_model(tmp_path / n / "model.zip") for n in "abc"]
+    models = [load_model(tmp_path / n / "model.zip", trusted=True) for n in "abc"]
     sa, sb, sc = (m.policy.state_dict() for m in models)
     for k in sa:
         torch.testing.assert_close(sa[k], sb[k], rtol=0, atol=0)
@@ -197,7 +203,8 @@ def test_vec_check_nan_runs_clean_ppo_and_sac(tmp_path: Path) -> None:
     # SAC resumes with its replay buffer and its step count
     s = train.main([*argv[:5], "1400", *argv[6:], "--out", str(out), *TINY_SAC, "--resume"])
     assert s["resumed_from"] == 1000 and s["timesteps"] == 1400
-    assert make_policy(str(out / "model.zip"), "defender", GameParams()).model.num_timesteps == 1400
+    pol = make_policy(str(out / "model.zip"), "defender", GameParams(), trusted=True)
+    assert pol.model.num_timesteps == 1400
 
 
 def test_vec_check_nan_raises_on_a_nan(tmp_path: Path) -> None:
@@ -211,7 +218,7 @@ def test_vec_check_nan_raises_on_a_nan(tmp_path: Path) -> None:
 def test_attacker_options_travel_with_the_model(tmp_path: Path) -> None:
     out = tmp_path / "att"
     _run(out, "--radial-until-sensed", "--distance-shaping", "0.5", role="attacker", steps=512)
-    pol = make_policy(str(out / "model.zip"), "attacker", GameParams())
+    pol = make_policy(str(out / "model.zip"), "attacker", GameParams(), trusted=True)
     assert isinstance(pol, SB3Policy) and pol.radial_until_sensed
     obs = np.zeros((1, 7), np.float32)
     obs[0, :2] = [0.6, 0.8]  # not sensing the defender: radial toward the centre
@@ -237,21 +244,21 @@ def test_load_model_missing_corrupt_truncated_or_foreign(
     defender_run: Path, tmp_path: Path
 ) -> None:
     with pytest.raises(ValueError, match="not found"):
-        load_model(tmp_path / "nope.zip")
+        load_model(tmp_path / "nope.zip", trusted=True)
     junk = tmp_path / "junk.zip"
     junk.write_bytes(b"this is not a zip file" * 10)
     with pytest.raises(ValueError, match="not a readable"):
-        load_model(junk)
+        load_model(junk, trusted=True)
     data = (defender_run / "model.zip").read_bytes()
     cut = tmp_path / "truncated.zip"
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(ValueError, match="not a readable"):
-        load_model(cut)
+        load_model(cut, trusted=True)
     foreign = tmp_path / "foreign.zip"
     with zipfile.ZipFile(foreign, "w") as zf:
         zf.writestr("hello.txt", "hi")
     with pytest.raises(ValueError, match="not a readable"):
-        load_model(foreign)
+        load_model(foreign, trusted=True)
     # a readable archive whose weights are damaged
     broken = tmp_path / "broken.zip"
     with zipfile.ZipFile(defender_run / "model.zip") as src, zipfile.ZipFile(broken, "w") as dst:
@@ -259,40 +266,74 @@ def test_load_model_missing_corrupt_truncated_or_foreign(
             body = src.read(item.filename)
             dst.writestr(item, body[:10] if item.filename.endswith(".pth") else body)
     with pytest.raises(ValueError, match="could not load"):
-        load_model(broken)
+        load_model(broken, trusted=True)
     # make_policy (what cone-eval calls) passes the ValueError on
     with pytest.raises(ValueError):
-        make_policy(str(cut), "defender", GameParams())
+        make_policy(str(cut), "defender", GameParams(), trusted=True)
 
 
 def test_init_from_starts_a_new_run_from_a_model(defender_run: Path, tmp_path: Path) -> None:
     out = tmp_path / "stage2"
     start = str(defender_run / "model.zip")
-    s = _run(out, "--init-from", start, "--param", "nu=0.7", steps=1024)
+    s = _run(out, "--init-from", start, "--trust-model", "--param", "nu=0.7", steps=1024)
     assert s["timesteps"] == 1024 and s["resumed_from"] is None  # its own step count
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     assert cfg["init_from"] == start and cfg["train_params"]["nu"] == 0.7
-    a = load_model(defender_run / "model.zip").policy.state_dict()
-    b = load_model(out / "model.zip").policy.state_dict()
+    a = load_model(defender_run / "model.zip", trusted=True).policy.state_dict()
+    b = load_model(out / "model.zip", trusted=True).policy.state_dict()
     assert a.keys() == b.keys() and any(not torch.equal(a[k], b[k]) for k in a)  # trained on
     with pytest.raises(ValueError, match="a defender model"):
-        _run(tmp_path / "wrong", "--init-from", start, role="attacker", steps=64)
+        _run(tmp_path / "wrong", "--init-from", start, "--trust-model", role="attacker", steps=64)
+
+
+def test_init_from_needs_trust(defender_run: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--trust-model"):
+        _run(tmp_path / "t", "--init-from", str(defender_run / "model.zip"), steps=64)
+    assert not (tmp_path / "t" / "model.zip").exists()
+
+
+def test_the_run_exports_a_policy_file_that_plays_like_the_zip(
+    defender_run: Path, tmp_path: Path
+) -> None:
+    """``model.npz`` (written by train.py and by ``cone-eval convert``) plays the zip's
+    deterministic actions, clipped as SB3 clips them; loading it runs no code."""
+    from cone_env.cli import main as cone_eval
+
+    p = GameParams()
+    sb3 = SB3Policy.load(defender_run / "model.zip", p, "defender", trusted=True)
+    rng = np.random.default_rng(1)
+    obs = rng.uniform(-1, 1, (256, 7)).astype(np.float32) * np.float32(3)  # some clip
+    obs[:, 4:] = np.abs(obs[:, 4:])
+    conv = tmp_path / "conv.npz"
+    assert cone_eval(["convert", str(defender_run / "model.zip"), str(conv), "--role",
+                      "defender", "--trust-model"]) == 0
+    for f in (defender_run / "model.npz", conv):
+        pol = load_policy_file(f, p, "defender")
+        assert isinstance(pol, MLPPolicy) and pol.action_clip == 1.0
+        np.testing.assert_allclose(pol.act(obs), sb3.act(obs), atol=1e-5)
+    meta, _ = read_policy_file(conv)
+    assert meta["architecture"]["layers"][0] == 7 and meta["architecture"]["layers"][-1] == 2
+    assert meta["observation_space"]["shape"] == [7] and "--trust-model" in meta["command"]
+    with pytest.raises(ValueError, match="trained as defender"):
+        from cone_env.baselines.sb3 import policy_file_from_sb3
+
+        policy_file_from_sb3(sb3.model, tmp_path / "x.npz", "attacker")
 
 
 def test_init_from_honours_hp(defender_run: Path, tmp_path: Path) -> None:
     start = str(defender_run / "model.zip")
-    before = load_model(start)
+    before = load_model(start, trusted=True)
     out = tmp_path / "hp"
-    _run(out, "--init-from", start, "--hp", "learning_rate=0.000123", "--hp", "n_epochs=3",
-         steps=256)
-    after = load_model(out / "model.zip")
+    _run(out, "--init-from", start, "--trust-model", "--hp", "learning_rate=0.000123",
+         "--hp", "n_epochs=3", steps=256)
+    after = load_model(out / "model.zip", trusted=True)
     assert after.learning_rate == pytest.approx(0.000123) != before.learning_rate
     assert after.n_epochs == 3 != before.n_epochs
     rows = _rows(out / "evaluations.csv")
     assert rows and {"never_sensed", "capture_lost"} <= rows[0].keys()  # phases logged
     with pytest.raises(ValueError, match="policy_kwargs"):
-        _run(tmp_path / "arch", "--init-from", start, "--hp", "policy_kwargs.net_arch=[4]",
-             steps=64)
+        _run(tmp_path / "arch", "--init-from", start, "--trust-model",
+             "--hp", "policy_kwargs.net_arch=[4]", steps=64)
 
 
 @pytest.mark.parametrize(
@@ -304,12 +345,14 @@ def test_init_from_honours_hp(defender_run: Path, tmp_path: Path) -> None:
     ],
 )
 def test_committed_models_load_for_their_role(name: str, role: str, radial: bool) -> None:
-    path = ROOT / "baselines" / "models" / f"{name}.zip"
-    pol = make_policy(str(path), role, GameParams())
-    assert isinstance(pol, SB3Policy) and pol.radial_until_sensed is radial
-    assert pol.model.cone_env_meta["opponent"] == "analytic"
+    """The committed PPO models, converted to policy files, load by name for their role."""
+    path = ROOT / "baselines" / "models" / f"{name}.npz"
+    pol = make_policy(name, role, GameParams())
+    assert isinstance(pol, MLPPolicy) and pol.radial_until_sensed is radial
+    meta, _ = read_policy_file(path)
+    assert meta["trained"]["opponent"] == "analytic" and meta["features"] == "obs"
     a = pol.act(np.array([[0.7, 0.1, 0.65, 0.12, 1.0, 0.1, 1.0]], np.float32))
     assert a.shape == (1, 2) and np.isfinite(a).all()
     other = "attacker" if role == "defender" else "defender"
-    with pytest.raises(ValueError, match=f"trained as {role}"):
+    with pytest.raises(ValueError, match=f"holds a {role} policy"):
         make_policy(str(path), other, GameParams())
