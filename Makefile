@@ -11,10 +11,14 @@ TORCH := requirements/torch-cpu.txt
 UV_VERSION := 0.13.15
 # the pinned CPU build of torch (the one line of $(TORCH) that is not a comment)
 TORCH_PIN = $(shell grep -v '^\#' $(TORCH))
+# Debian's Chromium, the headless browser of tests/test_docs.py (playwright drives it;
+# playwright's own browser downloads are not used)
+CHROMIUM := /usr/bin/chromium
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup demo test lint bench lock test-latest clean
+.PHONY: setup demo test lint bench docs lock test-latest clean
 
-setup: $(STAMP)
+setup: $(STAMP) $(CHROMIUM)
 
 # The CPU build of torch goes in first: it lies on this machine's disk
 # (/opt/wheels) and satisfies the lock, so pip downloads no CUDA build. Elsewhere
@@ -32,6 +36,13 @@ $(STAMP): pyproject.toml $(LOCK) $(TORCH)
 	$(call install_into,$(VENV),-c $(LOCK))
 	touch $(STAMP)
 
+# installed once, when the machine has no Chromium (a fresh machine's package lists may
+# be empty or old: then apt-get update first)
+$(CHROMIUM):
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium || \
+	  ($(SUDO) apt-get update -q && \
+	   $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium)
+
 # the paper's experiments at 30 trials x 100 arrivals per run (under 2 minutes); the full size
 # (100 trials per run, about 4 minutes here) is `$(BIN)/cone-eval paper --out results/paper-full`
 demo: setup
@@ -48,6 +59,11 @@ lint: setup
 bench: setup
 	$(BIN)/python scripts/bench.py --json results/bench.json
 
+# The documentation site (mkdocs.yml, docs/) into site/; --strict makes every warning an
+# error. tests/test_docs.py builds it too, runs its code blocks and opens it in Chromium.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
 # Regenerate the lock from pyproject.toml's ranges: the closure of `.[all]` for
 # CPython 3.11 on x86_64 Linux, torch the CPU build from /opt/wheels (or
 # TORCH_WHEELS=DIR). Then `make setup` reinstalls.
@@ -63,7 +79,7 @@ lock:
 
 # The suite against the newest releases the ranges admit, in a separate venv
 # without the lock: drift seen on purpose, not by surprise on a fresh machine.
-test-latest:
+test-latest: $(CHROMIUM)
 	rm -rf .venv-latest
 	$(call install_into,.venv-latest,)
 	.venv-latest/bin/pip freeze --exclude-editable > .venv-latest/versions.txt
@@ -71,4 +87,4 @@ test-latest:
 	.venv-latest/bin/python -m pytest -q -n 2 -p no:cacheprovider
 
 clean:
-	rm -rf $(VENV) .venv-latest .venv-lock results build *.egg-info
+	rm -rf $(VENV) .venv-latest .venv-lock results build site *.egg-info
