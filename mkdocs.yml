@@ -107,7 +107,8 @@ nav:
       - cone-eval: cli.md
       - Training: training.md
   - Results:
-      - The paper, reproduced: paper/REPORT.md
+      - Paper vs ours: results.md
+      - The paper's report (generated): paper/REPORT.md
       - Theory: theory.md
       - Performance: performance.md
       - Reliability: reliability.md
