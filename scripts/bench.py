@@ -4,8 +4,8 @@
 
 Sections (``--skip`` takes their names): ``envs`` (AEC and parallel env under
 pre-sampled random actions, MPE simple_tag as an outside reference when
-``mpe2`` is installed), ``core`` (the batched core at batch 1, 64, 1024, 16384, and
-the same step as a numba loop, scripts/bench_numba.py, when numba is installed),
+``mpe2`` is installed), ``core`` (the batched core, the compiled kernel, at batch
+1, 64, 1024, 16384),
 ``evaluator`` (analytic vs analytic, 100 trials x 200 arrivals in one process
 and shared among one forked process per core, and the same policies through
 the AEC env), ``planning`` (the analytic defender's planning
@@ -48,7 +48,7 @@ def _pick(size: str, full: Any, quick: Any, smoke: Any) -> Any:
     return {"full": full, "quick": quick, "smoke": smoke}[size]
 
 
-# the sibling benchmark modules (bench_theory, bench_numba)
+# the sibling benchmark module bench_theory
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
@@ -198,59 +198,24 @@ def core_rate(p: GameParams, b: int, budget: float) -> tuple[float, float, int]:
 
 
 def bench_core(size: str) -> list[Row]:
-    """The core at each batch size; at 1024 and 16384 five rounds, each followed by the
-    numba reference (when installed), reported as medians with every round in the JSON:
-    this VM's speed drifts within seconds, and alternating keeps the ratio fair."""
+    """The core (the compiled kernel behind ``BatchGame``) at each batch size; at 1024
+    and 16384 five rounds, reported as medians with every round in the JSON: this VM's
+    speed drifts within seconds."""
     rows = []
     p = GameParams()
     budget = _pick(size, 3e6, 3e5, 5e3)  # env-steps per batch size and round
-    numba, diff = _numba_reference(p, size == "smoke")
     # (smoke: no 16384, whose reset alone takes seconds; 1024 runs the same code)
     for b in (1, 64, 1024) if size == "smoke" else (1, 64, 1024, 16384):
-        rates, cpu_rates, refs = [], [], []
+        rates, cpu_rates = [], []
         for _ in range(5 if b >= 1024 and size != "smoke" else 1):
             wall, cpu, steps = core_rate(p, b, budget)
             rates.append(steps / wall)
             cpu_rates.append(steps / cpu)
-            if numba is not None and b >= 1024:
-                refs.append(numba.rate(p, b, budget))
-        goal = ">= 5e6 (batch >= 1024)" if b >= 1024 else ""
+        goal = {1: "step <= 3 us", 1024: ">= 3x the numpy core (bench_versus.py)"}.get(b, "")
         rows.append(
             _rounds_row(f"batched core, batch {b}, env-steps/s", rates, "steps/s", goal, cpu_rates)
         )
-        if refs:
-            rows.append(
-                _rounds_row(
-                    f"numba loop of the same step (reference), batch {b}, env-steps/s",
-                    refs,
-                    "steps/s",
-                    "reference",
-                    max_position_difference_from_core=diff,
-                )
-            )
-            rows.append(
-                _row(
-                    f"numba loop / batched core, batch {b} (median of the rounds' ratios)",
-                    statistics.median([r / c for r, c in zip(refs, rates, strict=True)]),
-                    "x",
-                    "<= 3 (batch >= 1024)",
-                )
-            )
     return rows
-
-
-def _numba_reference(p: GameParams, small: bool = False) -> tuple[Any, float]:
-    """scripts/bench_numba.py and its largest position difference from the core over a
-    checking run (0: the same bits; ``small``: a short one); ``(None, nan)``, with a
-    note, when numba is not installed (it is in the bench extra)."""
-    try:
-        import bench_numba
-    except ImportError:
-        print("  (numba not installed: no compiled reference)", file=sys.stderr)
-        return None, float("nan")
-    kw = {"batch": 64, "steps": 250} if small else {}
-    diff, _ = bench_numba.check(p, **kw)  # (raises if the outcomes differ)
-    return bench_numba, diff
 
 
 # ------------------------------------------------------------------- evaluator

@@ -2,7 +2,7 @@
 the soak run) runs in its quick mode, exits 0 and prints its figures.
 
 The quick modes are tiny (seconds each), so the figures are only checked to be there
-and sensible (positive, finite rates; the numba loop equal to the core), not fast.
+and sensible (positive, finite rates), not fast.
 Results files go to ``tmp_path``; each script runs in a fresh interpreter, from a
 scratch working directory, importing this checkout's ``cone_env``.
 """
@@ -18,8 +18,6 @@ import subprocess
 import sys
 from pathlib import Path
 from typing import Any
-
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = REPO / "scripts"
@@ -58,11 +56,6 @@ def _positive(values: list[float]) -> bool:
     return all(math.isfinite(v) and v > 0 for v in values)
 
 
-needs_numba = pytest.mark.skipif(
-    importlib.util.find_spec("numba") is None, reason="numba is in the bench extra"
-)
-
-
 def test_bench_smoke(tmp_path: Path) -> None:
     out = _run("bench.py", "--smoke", "--json", str(tmp_path / "bench.json"), cwd=tmp_path)
     data: dict[str, Any] = json.loads((tmp_path / "bench.json").read_text())
@@ -79,9 +72,6 @@ def test_bench_smoke(tmp_path: Path) -> None:
     # every figure is a positive number, but for references whose package is missing
     missing = [r for r in rows if "not installed" in r["quantity"]]
     assert _positive([r["value"] for r in rows if r not in missing])
-    if importlib.util.find_spec("numba") is not None:
-        numba = [r for r in rows if "numba loop of the same step" in r["quantity"]]
-        assert numba and all(r["max_position_difference_from_core"] == 0.0 for r in numba)
     if importlib.util.find_spec("mpe2") is not None:  # (the MPE reference is measured)
         assert not missing
     # and the same figures are printed
@@ -89,16 +79,6 @@ def test_bench_smoke(tmp_path: Path) -> None:
         assert r["quantity"] in out
     assert _positive(_figures(rf"batched core, batch 1024, env-steps/s\s+{NUMBER} steps/s", out))
     assert _positive(_figures(rf"SB3 PPO on ConeVecEnv.*?env-steps/s\s+{NUMBER}", out))
-
-
-@needs_numba
-def test_bench_numba_quick(tmp_path: Path) -> None:
-    out = _run("bench_numba.py", "--quick", cwd=tmp_path)
-    diffs = _figures(rf"max \|numba - core\| position difference {NUMBER}", out)
-    assert diffs == [0.0, 0.0]  # the compiled loop plays the core's game bit for bit
-    ends = _figures(rf"(?:capture|breach|evasion) {NUMBER}", out)
-    assert sum(ends) > 0
-    assert _positive(_figures(rf"numba loop, batch \d+: {NUMBER} env-steps/s", out))
 
 
 def test_bench_theory_quick(tmp_path: Path) -> None:

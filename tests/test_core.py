@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cone_env.core import OBS_DIM, BatchGame, Event, obs_bounds, trial_seeds
-from cone_env.geometry import in_environment, in_sector
+from cone_env.geometry import (
+    APEX_RADIUS,
+    clamp_to_disc,
+    in_environment,
+    in_sector,
+    segment_circle_crossing,
+    slide_in_sector,
+)
 from cone_env.params import GameParams
 
 CONES = [math.pi / 3, 0.05, math.pi / 2, 2.5, 3.1]
@@ -483,151 +491,104 @@ def test_batched_games_equal_single_games(phi: float) -> None:
         _assert_same_records(rec_b[i], rec_s[0])
 
 
-def fast_and_exact_twins(
-    p: GameParams, b: int, seed: int
-) -> tuple[BatchGame, BatchGame, list[int]]:
-    """Two batches reset alike, the second without the fast path, and the count of the
-    first's exact steps."""
-    fast, slow = BatchGame(p, b), BatchGame(p, b)
-    slow.fast_path = False
-    seeds = trial_seeds(seed, b)
-    fast.reset(seeds)
-    slow.reset(seeds)
-    return fast, slow, count_exact_steps(fast)
+def _fingerprint(p: GameParams, b: int, steps: int) -> bytes:
+    """Positions, events and counts of ``b`` games under biased random commands."""
+    g = BatchGame(p, b)
+    g.reset(trial_seeds(5, b))
+    act = BiasedActions(31, b, p.phi, WEIGHTS)
+    out = []
+    for _ in range(steps):
+        u_d, u_a = act(g.pos)
+        r = g.step(u_d, u_a)
+        out += [g.pos.tobytes(), r.event.tobytes(), r.event_point.tobytes()]
+        if g.done.all():
+            g.reset([None] * b)
+    return b"".join([*out, g.counts.tobytes(), g.t_steps.tobytes(), g.steps.tobytes()])
 
 
-def count_exact_steps(game: BatchGame) -> list[int]:
-    """Count the calls of ``game``'s exact step from now on (in the returned list)."""
-    calls = [0]
-    exact = game._step_exact
+def test_the_compiled_kernel_plays_as_its_python_source() -> None:
+    """``NUMBA_DISABLE_JIT=1`` runs the kernel as plain Python (for debugging): the same
+    games, bit for bit, as the compiled code."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
 
-    def counting(*args):
-        calls[0] += 1
-        return exact(*args)
-
-    game._step_exact = counting  # type: ignore[method-assign]
-    return calls
+    code = (
+        "import hashlib, sys\n"
+        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "from test_core import _fingerprint, GameParams, SMALL\n"
+        "p = GameParams(num_attackers=3, max_engagement_time=2.0, **SMALL)\n"
+        "w = GameParams(phi=2.5, num_attackers=3, max_engagement_time=2.0, **SMALL)\n"
+        "print(hashlib.sha256(_fingerprint(p, 3, 150) + _fingerprint(w, 2, 150)).hexdigest())\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    p = GameParams(num_attackers=3, max_engagement_time=2.0, **SMALL)
+    w = GameParams(phi=2.5, num_attackers=3, max_engagement_time=2.0, **SMALL)
+    compiled = hashlib.sha256(_fingerprint(p, 3, 150) + _fingerprint(w, 2, 150)).hexdigest()
+    assert out.stdout.strip() == compiled
 
 
 @pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
-def test_fast_path_changes_nothing(phi: float) -> None:
-    # many attackers so that no game finishes (finished games: the next test), short
-    # engagements so that timeouts come up too
+def test_the_kernel_moves_as_the_vectorised_geometry_says(phi: float) -> None:
+    """Each game's step (kernel) against the numpy geometry that the theory and the
+    agents use: the slide along the walls, the defender's clamp to the outer disc and
+    the swept capture, breach and evasion tests, on moves that hug walls and arcs."""
     p = GameParams(phi=phi, num_attackers=10_000, max_engagement_time=5.0, **SMALL)
-    n, fast_steps, exact_steps = 800, 0, 0
-    for b, weights in ((1, WALL_HUGGING), (1, WEIGHTS), (2, WEIGHTS)):
-        fast, slow, calls = fast_and_exact_twins(p, b, 5)
-        act = BiasedActions(31, b, phi, weights)
-        for step in range(n):
-            u_d, u_a = act(fast.pos)
-            rf, rs = fast.step(u_d, u_a), slow.step(u_d, u_a)
-            assert fast.pos.tobytes() == slow.pos.tobytes(), f"batch {b}, step {step}"
-            np.testing.assert_array_equal(rf.event, rs.event)
-            assert rf.event_point.tobytes() == rs.event_point.tobytes()
-            np.testing.assert_array_equal(rf.reward, rs.reward)
-            assert rf.n_ended == rs.n_ended == np.count_nonzero(rs.event)
-        np.testing.assert_array_equal(fast.counts, slow.counts)
-        np.testing.assert_array_equal(fast.t_steps, slow.t_steps)
-        for x, y in zip(fast.observe(), slow.observe(), strict=True):
-            assert x.tobytes() == y.tobytes()
-        assert (fast.counts[:, 1:].sum(axis=0) > 0).sum() >= 3
-        fast_steps += n - calls[0]
-        exact_steps += calls[0]
-    # the fast path was taken (for phi > pi/2 only near the x-axis: it tests the
-    # intersection of the walls' half-planes, a thin wedge when phi is near pi)
-    assert fast_steps > 20
-    assert exact_steps > 0.3 * 3 * n  # and the walls / events were visited often
+    b = 64
+    g = BatchGame(p, b)
+    g.reset(trial_seeds(9, b))
+    act = BiasedActions(13, b, phi, WALL_HUGGING)
+    apex = APEX_RADIUS * p.r_out
+    seen = np.zeros(5, dtype=np.int64)
+    for _ in range(300):
+        u_d, u_a = act(g.pos)
+        p0 = g.pos.copy()
+        eng0 = g.engagement.copy()
+        u = np.stack([u_d, u_a])
+        n = np.linalg.norm(u, axis=2, keepdims=True)
+        u = np.where(n**2 > 1 + 1e-12, u / np.maximum(n, 1e-300), u)
+        q = p0 + u * np.array([p.dt, p.nu * p.dt])[:, None, None]
+        q = slide_in_sector(p0.reshape(-1, 2), q.reshape(-1, 2), phi, apex).reshape(2, b, 2)
+        q[0] = clamp_to_disc(q[0], p.r_out)
+        res = g.step(u_d, u_a)
+        lam_c = segment_circle_crossing(p0[1] - p0[0], q[1] - q[0], p.capture_radius, True)
+        lam_b = segment_circle_crossing(p0[1], q[1], p.r0, True)
+        lam_e = segment_circle_crossing(p0[1], q[1], p.r_out * (1 + 1e-12), False)
+        lam = np.minimum(lam_b, lam_e)
+        want = np.where(lam_c <= np.minimum(lam, 1.0), Event.CAPTURE,
+                        np.where(lam > 1.0, 0, np.where(lam_b <= lam_e, Event.BREACH,
+                                                        Event.EVASION)))
+        timeout = (res.event == Event.TIMEOUT) & (want == 0)
+        np.testing.assert_array_equal(np.where(timeout, Event.TIMEOUT, want), res.event)
+        moved = res.event == 0
+        np.testing.assert_allclose(g.pos[:, moved], q[:, moved], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(g.pos[0], q[0], rtol=0, atol=1e-12)  # defenders always
+        assert (g.engagement - eng0 == (res.event > 0)).all()
+        seen += np.bincount(res.event, minlength=5)
+    assert (seen[1:4] > 0).sum() >= 2, seen  # the event tests were exercised
 
 
-def test_fast_path_with_finished_games_changes_nothing() -> None:
-    # Games finish at different steps; until the last does, the others go on, and the
-    # finished ones must neither move nor count steps, on the fast path as on the exact.
+def test_finished_games_neither_move_nor_count_steps() -> None:
     p = GameParams(num_attackers=3, max_engagement_time=5.0, **SMALL)
-    b, n = 6, 400
-    fast, slow, calls = fast_and_exact_twins(p, b, 11)
+    b = 6
+    g = BatchGame(p, b)
+    g.reset(trial_seeds(11, b))
     act = BiasedActions(7, b, p.phi, WEIGHTS)
-    tail_steps = tail_calls = 0
-    for step in range(n):
-        some_done = bool(fast.done.any())
-        before = calls[0]
-        u_d, u_a = act(fast.pos)
-        rf, rs = fast.step(u_d, u_a), slow.step(u_d, u_a)
-        assert fast.pos.tobytes() == slow.pos.tobytes(), f"step {step}"
-        assert rf.event_point.tobytes() == rs.event_point.tobytes()
-        np.testing.assert_array_equal(rf.event, rs.event)
-        np.testing.assert_array_equal(rf.terminated, rs.terminated)
-        np.testing.assert_array_equal(fast.steps, slow.steps)
-        np.testing.assert_array_equal(fast.t_steps, slow.t_steps)
-        assert fast._t_max == slow._t_max == fast.t_steps.max()
-        if some_done and not fast.done.all():
-            tail_steps += 1
-            tail_calls += calls[0] - before
-        if fast.done.all():
+    tail = 0
+    for _ in range(2000):
+        done0, pos0, steps0 = g.done.copy(), g.pos.copy(), g.steps.copy()
+        res = g.step(*act(g.pos))
+        assert (g.pos[:, done0] == pos0[:, done0]).all()
+        assert (g.steps[done0] == steps0[done0]).all() and not res.event[done0].any()
+        assert (g.steps[~done0] == steps0[~done0] + 1).all()
+        tail += int(done0.any() and not done0.all())
+        if g.done.all():
             break
-    for x, y in zip(fast.observe(), slow.observe(), strict=True):
-        assert x.tobytes() == y.tobytes()
-    np.testing.assert_array_equal(fast.counts, slow.counts)
-    # the tail with finished games was played, mostly on the fast path
-    assert tail_steps > 20
-    assert tail_calls < 0.8 * tail_steps
-
-
-@pytest.mark.parametrize("phi", CONES, ids=CONE_IDS)
-def test_quiet_test_of_one_game_agrees_with_the_batched_one(phi: float) -> None:
-    # Batch 1 uses a float twin of the quiet test; both must give the same answer,
-    # also on moves that end a rounding error away from each guard.
-    p = GameParams(phi=phi)
-    g = BatchGame(p, 1)
-    g.reset(0)
-    rng = np.random.default_rng(4)
-    answers = []
-    for _ in range(3000):
-        r = rng.choice([p.r0 + 0.03, p.r_out - 0.03, rng.uniform(0, p.r_out)])
-        th = rng.choice([phi - 1e-3, -phi + 1e-3, rng.uniform(-phi, phi)])
-        xd0 = r * np.array([np.cos(th), np.sin(th)])
-        # the attacker anywhere, or within a few capture radii of the defender
-        xa0 = xd0 + rng.normal(0, 0.08, 2) if rng.random() < 0.5 else rng.uniform(-1, 1, 2) * 14
-        p0 = np.array([[xd0], [xa0]])
-        q = p0 + rng.normal(0, p.dt, (2, 1, 2))
-        if rng.random() < 0.1:  # a move that ends exactly on a guard radius
-            q[1, 0] *= p.r_out / np.sqrt(q[1, 0] @ q[1, 0])
-        quiet, _ = g._quiet(p0, q, None)
-        one = g._quiet_one(p0, q)
-        assert one == bool(quiet[0]), (p0, q)
-        answers.append(one)
-    assert min(sum(answers), len(answers) - sum(answers)) >= 50  # both answers tested
-    g.fast_path = False
-    assert not g._quiet_one(p0, p0)
-
-
-def test_a_slow_chase_takes_the_fast_path_until_it_can_capture() -> None:
-    # The defender follows a fleeing attacker at closing speed (1 - nu) per unit time:
-    # the quiet test must skip the exact step while the relative position cannot reach
-    # the capture disc in the step, and the capture itself must match the exact step.
-    p = GameParams(num_attackers=2, capture_radius=0.05, dt=0.05)
-    fast, slow = BatchGame(p, 1), BatchGame(p, 1)
-    slow.fast_path = False
-    for g in (fast, slow):
-        g.reset(0)
-        g.pos[0, 0] = (8.0, 0.0)
-        g.pos[1, 0] = (8.3, 0.0)
-    calls = count_exact_steps(fast)
-    u_d, u_a = np.array([[1.0, 0.0]]), np.array([[1.0, 0.0]])
-    steps = 0
-    while True:
-        dist = fast.pos[1, 0, 0] - fast.pos[0, 0, 0]
-        rf, rs = fast.step(u_d, u_a), slow.step(u_d, u_a)
-        steps += 1
-        assert fast.pos.tobytes() == slow.pos.tobytes()
-        assert rf.event_point.tobytes() == rs.event_point.tobytes()
-        if rs.event[0]:
-            break
-        # the coarse guard (capture_radius + (1 + nu) dt = 0.1425) alone would go exact here
-        if dist > p.capture_radius + 2 * (1 - p.nu) * p.dt:
-            assert calls[0] == 0, f"exact step taken at distance {dist}"
-    assert rf.event[0] == rs.event[0] == Event.CAPTURE
-    assert steps > 30  # the chase closes at 0.0075 a step from 0.3
-    assert calls[0] <= 3
+    assert g.done.all() and tail > 20
 
 
 def test_a_step_without_events_returns_the_shared_read_only_result() -> None:
@@ -635,11 +596,9 @@ def test_a_step_without_events_returns_the_shared_read_only_result() -> None:
     for b in (1, 8):
         g = BatchGame(p, b)
         g.reset(trial_seeds(0, b))
-        # one game within a step of the target but not reaching it: not quiet, no event
+        # one game within a step of the target but not reaching it: no event
         g.pos[1, 0] = (p.r0 + 0.05, 0.0)
-        u_d, u_a = np.zeros((b, 2)), np.tile([[-1.0, 0.0]], (b, 1))
-        q = g.pos + g._commands(u_d, u_a) * g._speed
-        assert not g._quiet(g.pos, q, None)[0][0]
+        u_d, u_a = np.zeros((b, 2)), np.tile([[-0.5, 0.0]], (b, 1))
         res = g.step(u_d, u_a)
         assert not res.event.any() and res.n_ended == 0
         for a in (res.event, res.event_point, res.reward, res.terminated):
