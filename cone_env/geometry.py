@@ -1,21 +1,29 @@
 """Batched plane geometry of the conical environment (paper Section II).
 
 Every function takes arrays with a leading batch axis (any leading shape works
-where noted) and is pure numpy. Points are ``(..., 2)`` arrays in world units.
+where noted). Points are ``(..., 2)`` arrays in world units. The rules the game's
+step applies (:func:`slide` along the walls, :func:`clamp` to the outer disc, the swept
+:func:`crossing` of a circle) are compiled scalar functions, written once: the kernel
+(:mod:`cone_env.kernel`) calls them per game, and :func:`slide_in_sector`,
+:func:`clamp_to_disc` and :func:`segment_circle_crossing` run them over arrays.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
+from numba import njit
 
 from cone_env.params import GameParams
 
 __all__ = [
     "angle",
     "apollonius_circle",
+    "clamp",
     "clamp_to_disc",
+    "crossing",
     "dot2",
     "first_circle_crossing",
     "first_distance_crossing",
@@ -25,6 +33,7 @@ __all__ = [
     "project_to_environment",
     "put_rows",
     "segment_circle_crossing",
+    "slide",
     "slide_in_sector",
     "unit",
     "unit_rows",
@@ -34,6 +43,7 @@ __all__ = [
 
 _EPS = 1e-12
 _ON_WALL = 1e-9  # distance within which a point counts as on a wall line
+INF = math.inf
 APEX_RADIUS = 1e-6
 """Radius of the rounded apex of a non-convex cone, relative to ``r0 + rho_t``: moves that
 cross a wall this close to the apex pass round it. Far below a step, above float32
@@ -169,158 +179,162 @@ def in_environment(x: np.ndarray, params: GameParams, tol: float = 1e-9) -> np.n
     return (np.linalg.norm(x, axis=-1) <= params.r_out + tol) & in_sector(x, params.phi, tol)
 
 
+@njit(cache=True)
+def slide(
+    px: float, py: float, qx: float, qy: float, c: float, s: float, apex: float, convex: bool
+) -> tuple[float, float]:
+    """The move ``p -> q`` slid along the walls of the sector ``|angle| <= phi``
+    (``c, s = cos phi, sin phi``): in a convex cone the sector's nearest point to ``q``;
+    otherwise, for a move that crosses a wall outside the rounded apex (radius
+    ``apex``), the projection of ``q`` onto the first wall crossed, then the nearest
+    point of the two wall rays if ``q`` still lies in the excluded wedge."""
+    if convex:  # the nearest point of the sector: the ray on q's side of the axis
+        if s * qx - abs(c * qy) >= 0.0:
+            return qx, qy
+        wy = -s if qy < 0.0 else s
+        sv = max(qx * c + qy * wy, 0.0)
+        return sv * c, sv * wy
+    sp0 = s * px - c * py
+    sp1 = s * px + c * py
+    sq0 = s * qx - c * qy
+    sq1 = s * qx + c * qy
+    if not ((sp0 >= -_ON_WALL and sq0 < 0.0) or (sp1 >= -_ON_WALL and sq1 < 0.0)):
+        return qx, qy
+    lam0 = INF
+    lam1 = INF
+    if sp0 >= -_ON_WALL and sq0 < min(sp0, 0.0):
+        lam0 = max(sp0, 0.0) / (sp0 - sq0)
+    if sp1 >= -_ON_WALL and sq1 < min(sp1, 0.0):
+        lam1 = max(sp1, 0.0) / (sp1 - sq1)
+    dx = qx - px
+    dy = qy - py
+    l0 = min(lam0, 1.0)
+    l1 = min(lam1, 1.0)
+    # a crossing within the rounded apex passes round it
+    if not ((px + l0 * dx) * c + (py + l0 * dy) * s > apex):
+        lam0 = INF
+    if not ((px + l1 * dx) * c + (py + l1 * dy) * -s > apex):
+        lam1 = INF
+    if min(lam0, lam1) < INF:
+        wy = -s if lam1 < lam0 else s
+        sv = max(qx * c + qy * wy, 0.0)
+        qx = sv * c
+        qy = sv * wy
+    # (a non-convex sector: the union of the two walls' inner half-planes)
+    if max(s * qx - c * qy, s * qx + c * qy) < 0.0:  # the nearest point of the two wall rays
+        s0 = max(qx * c + qy * s, 0.0)
+        s1 = max(qx * c + qy * -s, 0.0)
+        x0, y0, x1, y1 = s0 * c, s0 * s, s1 * c, s1 * -s
+        d0 = (x0 - qx) * (x0 - qx) + (y0 - qy) * (y0 - qy)
+        d1 = (x1 - qx) * (x1 - qx) + (y1 - qy) * (y1 - qy)
+        if d1 < d0:
+            return x1, y1
+        return x0, y0
+    return qx, qy
+
+
+@njit(cache=True)
+def crossing(x0: float, y0: float, x1: float, y1: float, r2: float, sign: float) -> float:
+    """Earliest ``lam`` in [0, 1] at which the segment ``x0 -> x1`` is inside the disc of
+    squared radius ``r2`` about the origin (``sign = 1``) or outside it (``sign = -1``);
+    0 if it starts there, ``inf`` if never."""
+    ex = x1 - x0
+    ey = y1 - y0
+    a = ex * ex + ey * ey
+    b = x0 * ex + y0 * ey
+    # f(lam) = |x0 + lam e|^2 - r^2 = a lam^2 + 2 b lam + f0: the smaller root when
+    # entering, the larger when leaving
+    f0 = (x0 * x0 + y0 * y0) - r2
+    disc = b * b - a * f0
+    lam = (-b - sign * math.sqrt(max(disc, 0.0))) / max(a, _EPS)
+    if sign * f0 <= 0.0:
+        return 0.0
+    if a > _EPS and disc >= 0.0 and lam >= 0.0 and lam <= 1.0:
+        return lam
+    return INF
+
+
+@njit(cache=True)
+def clamp(qx: float, qy: float, radius: float) -> tuple[float, float]:
+    """A point beyond ``radius`` moved radially onto the circle (sliding along the outer
+    arc, for small steps); others as they are."""
+    r2 = qx * qx + qy * qy
+    if r2 > radius * radius:
+        f = radius / math.sqrt(r2)
+        return qx * f, qy * f
+    return qx, qy
+
+
+# numpy wrappers: the compiled scalars above, row by row (for the theory, the agents
+# and the tests; the kernel calls the scalars directly)
+@njit(cache=True)
+def _slide_rows(p: np.ndarray, q: np.ndarray, c: float, s: float, apex: float, convex: bool,
+                out: np.ndarray) -> None:
+    for i in range(p.shape[0]):
+        out[i, 0], out[i, 1] = slide(p[i, 0], p[i, 1], q[i, 0], q[i, 1], c, s, apex, convex)
+
+
+@njit(cache=True)
+def _crossing_rows(x0: np.ndarray, x1: np.ndarray, r2: np.ndarray, sign: np.ndarray,
+                   out: np.ndarray) -> None:
+    for i in range(x0.shape[0]):
+        out[i] = crossing(x0[i, 0], x0[i, 1], x1[i, 0], x1[i, 1], r2[i], sign[i])
+
+
+@njit(cache=True)
+def _clamp_rows(q: np.ndarray, radius: float, out: np.ndarray) -> None:
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1] = clamp(q[i, 0], q[i, 1], radius)
+
+
+def _rows(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+
+
 def slide_in_sector(p: np.ndarray, q: np.ndarray, phi: float, apex: float = _ON_WALL) -> np.ndarray:
-    """End point of the move ``p -> q`` (both ``(B, 2)``, ``p`` in the sector) when
-    the side walls are impenetrable: motion into a wall slides along it.
+    """End points of the moves ``p -> q`` (``(B, 2)``, ``p`` in the sector) when the side
+    walls are impenetrable: motion into a wall slides along it (:func:`slide`).
 
-    For a straight wall, sliding (stop at the wall, keep the tangential part of
-    the rest of the move) equals projecting ``q`` onto the wall's line.
-
-    In a convex cone (``phi <= pi/2``) the end is the nearest point of the sector
-    to ``q``: a move that ends beyond one wall slides along it, one that ends
-    behind the apex stops at the apex or slides along the wall on its side.
-
-    In a non-convex cone the end is the projection of ``q`` onto the wall ray the
-    segment crosses first; the segment test catches a move that would tunnel
-    through the thin forbidden wedge. A final projection onto the nearer wall ray
-    keeps every result inside the sector (it matters only for moves through the
-    apex). Only the rows whose move crosses a wall line are touched. ``apex``: a
-    wall crossing closer than this to the apex passes round it (the corner is
-    rounded), so a player that reached the apex up to rounding can turn round it.
+    In a convex cone (``phi <= pi/2``) the end is the nearest point of the sector to
+    ``q``. In a non-convex cone it is the projection of ``q`` onto the wall ray the
+    segment crosses first (a crossing within ``apex`` of the apex passes round it: the
+    corner is rounded), then the nearest point of the two wall rays if ``q`` still lies
+    in the excluded wedge (moves through the apex).
     """
-    if phi <= np.pi / 2:
-        out = ~in_sector(q, phi, tol=0.0)
-        n_out = np.count_nonzero(out)
-        if not n_out:
-            return q
-        if n_out == len(out):  # (the core passes only such rows: no gather and scatter)
-            return _nearest_in_convex_sector(q, phi)
-        # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
-        rows = out.nonzero()[0]
-        q = q.copy()
-        put_rows(q, rows, _nearest_in_convex_sector(q.take(rows, 0), phi))
-        return q
-    sp, sq = _wall_sides_rows(p, phi), _wall_sides_rows(q, phi)
-    # a start that slid onto a wall may sit a rounding error outside it
-    c = (sp >= -_ON_WALL) & (sq < 0.0)
-    cross = c[0] | c[1]
-    n_cross = np.count_nonzero(cross)
-    if not n_cross:
-        return q
-    # the move crosses a line if it goes from the inner side (or on the line) to
-    # strictly beyond it and farther out (a move ending outside, however it got
-    # there, is caught by the slide's final projection)
-    crossing = c & (sq < sp)
-    if n_cross == len(cross):  # (the core passes only such rows: no gather and scatter)
-        return _slide_rows(p, q.copy(), sp, sq, crossing, phi, apex)
-    rows = cross.nonzero()[0]
-    q = q.copy()
-    slid = _slide_rows(
-        p.take(rows, 0),
-        q.take(rows, 0),
-        sp.take(rows, 1),
-        sq.take(rows, 1),
-        crossing.take(rows, 1),
-        phi,
-        apex,
-    )
-    put_rows(q, rows, slid)
-    return q
-
-
-# The helpers below keep the wall axis first, ``(2, B)``: an operation between a
-# row's column and a per-wall constant then runs along the batch. Along a trailing
-# axis of 2, numpy's broadcasting loops cost several times more.
-
-
-def _wall_sides_rows(x: np.ndarray, phi: float) -> np.ndarray:
-    """:func:`wall_sides` of ``x`` (B, 2) as one ``(2, B)`` array (the same bits)."""
-    _, _, _, nx, ny = _wall_columns(phi)
-    return nx * x[:, 0] + ny * x[:, 1]
-
-
-def _slide_rows(
-    p: np.ndarray,
-    q: np.ndarray,
-    sp: np.ndarray,
-    sq: np.ndarray,
-    crossing: np.ndarray,
-    phi: float,
-    apex: float,
-) -> np.ndarray:
-    """:func:`slide_in_sector` in a non-convex cone, for rows whose move crosses a wall
-    line (``sp``, ``sq``: their ``(2, B)`` wall sides; ``crossing``: which lines each
-    move crosses). Overwrites and returns ``q``.
-
-    Elementwise arithmetic only (no BLAS products), so a row's result does not
-    depend on how many rows are processed with it.
-    """
-    _, wx, wy, _, _ = _wall_columns(phi)
-    # the fraction of the move at the line (inf where it is not crossed; there
-    # sp - sq may be 0, so only the crossed lines are divided)
-    lam = np.full(sp.shape, np.inf)
-    np.divide(np.maximum(sp, 0.0), sp - sq, out=lam, where=crossing)
-    lam_c = np.minimum(lam, 1.0)
-    px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
-    hit_x = px + lam_c * (qx - px)
-    hit_y = py + lam_c * (qy - py)
-    s_hit = wx * hit_x + wy * hit_y  # coordinate along each wall ray
-    # only the rays, not their extensions; a crossing at the apex itself blocks
-    # nothing unless the move ends outside, which the projection below handles
-    lam = np.where(s_hit > apex, lam, np.inf)
-    # the wall crossed first (the first on a tie)
-    k = (lam[1] < lam[0]).astype(np.intp)
-    wall = np.minimum(lam[0], lam[1]) < np.inf
-    if np.count_nonzero(wall):
-        # (on every row and kept where a wall is hit: cheaper than picking the rows)
-        cx, cy = _onto_ray(qx, qy, wx.take(k), wy.take(k))
-        np.copyto(qx, cx, where=wall)
-        np.copyto(qy, cy, where=wall)
-    outside = ~in_sector(q, phi, tol=0.0)
-    if np.count_nonzero(outside):
-        o = outside.nonzero()[0]
-        put_rows(q, o, _project_to_sector(q.take(o, 0), phi))
-    return q
-
-
-def _nearest_in_convex_sector(q: np.ndarray, phi: float) -> np.ndarray:
-    """Nearest point of a convex sector (``phi <= pi/2``) to points ``q`` (B, 2) outside it.
-
-    The nearest point of the wall ray on ``q``'s side of the axis: a point outside
-    the sector with ``y > 0`` lies beyond the wall at ``+phi`` (and perhaps the
-    other too), and by the sector's mirror symmetry that wall's ray is the nearer
-    one (on the axis both give the apex). A nearest point of a convex set is the
-    end of sliding along its walls, and never farther from a start inside it.
-    """
-    _, wx, wy, _, _ = _wall_columns(phi)
-    k = (q[:, 1] < 0.0).astype(np.intp)
-    out = np.empty_like(q)
-    cx, cy = _onto_ray(q[:, 0], q[:, 1], wx.take(k), wy.take(k))
-    out[:, 0] = cx
-    out[:, 1] = cy
+    q = np.asarray(q, dtype=np.float64)
+    out = np.empty(q.shape)
+    _slide_rows(_rows(p), _rows(q), float(np.cos(phi)), float(np.sin(phi)), float(apex),
+                bool(phi <= np.pi / 2), out.reshape(-1, 2))
     return out
 
 
-def _onto_ray(
-    x: np.ndarray, y: np.ndarray, wx: np.ndarray, wy: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest point ``max(p . w, 0) w`` of the ray along the unit ``w`` to ``p = (x, y)``."""
-    s = np.maximum(x * wx + y * wy, 0.0)
-    return s * wx, s * wy
+def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:
+    """Points of ``q`` (B, 2) beyond ``radius`` moved radially onto the circle (:func:`clamp`)."""
+    q = np.asarray(q, dtype=np.float64)
+    out = np.empty(q.shape)
+    _clamp_rows(_rows(q), float(radius), out.reshape(-1, 2))
+    return out
 
 
-def _project_to_sector(x: np.ndarray, phi: float) -> np.ndarray:
-    """Nearest point of the wall rays (the sector's boundary) to points outside it."""
-    _, wx, wy, _, _ = _wall_columns(phi)
-    x0, x1 = x[:, 0], x[:, 1]
-    cx, cy = _onto_ray(x0, x1, wx, wy)  # (2, B): the nearest point of each ray
-    dx, dy = cx - x0, cy - x1
-    d2 = dx * dx + dy * dy
-    # the nearer ray, the first on a tie (argmin's choice, without its overhead)
-    k = d2[1] < d2[0]
-    out = np.empty_like(x)
-    out[:, 0] = np.where(k, cx[1], cx[0])
-    out[:, 1] = np.where(k, cy[1], cy[0])
+def segment_circle_crossing(
+    x0: np.ndarray, x1: np.ndarray, radius: np.ndarray | float, inward: np.ndarray | bool
+) -> np.ndarray:
+    """Earliest ``lam`` in [0, 1] at which the segment ``x0 + lam (x1 - x0)`` is inside
+    the disc of ``radius`` about the origin (``inward=True``) or outside it
+    (``inward=False``); ``inf`` if never. A start already there gives 0 (:func:`crossing`).
+
+    ``x0``, ``x1``: ``(..., 2)``; ``radius`` and ``inward`` broadcast against
+    ``x0[..., 0]``, so several tests on a batch run as one call. Applied to the
+    players' relative position it is the swept capture test: players that pass through
+    each other within a step are caught.
+    """
+    x0, x1 = np.broadcast_arrays(np.asarray(x0, float), np.asarray(x1, float))
+    shape = x0.shape[:-1]
+    r2 = np.broadcast_to(np.square(np.asarray(radius, float)), shape)
+    sign = np.broadcast_to(np.where(inward, 1.0, -1.0), shape)
+    out = np.empty(shape)
+    _crossing_rows(_rows(x0), _rows(x1), np.ascontiguousarray(r2).reshape(-1),
+                   np.ascontiguousarray(sign).reshape(-1), out.reshape(-1))
     return out
 
 
@@ -330,51 +344,6 @@ def project_to_environment(p: np.ndarray, q: np.ndarray, params: GameParams) -> 
     return clamp_to_disc(
         slide_in_sector(p, q, params.phi, APEX_RADIUS * params.r_out), params.r_out
     )
-
-
-def clamp_to_disc(q: np.ndarray, radius: float) -> np.ndarray:
-    """Points of ``q`` (B, 2) beyond ``radius`` moved radially onto the circle."""
-    r2 = dot2(q, q)
-    far = r2 > radius * radius
-    if not np.count_nonzero(far):
-        return q
-    q = q.copy()
-    rows = far.nonzero()[0]
-    put_rows(q, rows, q.take(rows, 0) * (radius / np.sqrt(r2.take(rows)))[:, None])
-    return q
-
-
-def segment_circle_crossing(
-    x0: np.ndarray, x1: np.ndarray, radius: np.ndarray | float, inward: np.ndarray | bool
-) -> np.ndarray:
-    """Earliest ``lam`` in [0, 1] at which the segment ``x0 + lam (x1 - x0)`` is inside
-    the disc of ``radius`` about the origin (``inward=True``) or outside it
-    (``inward=False``); ``inf`` if never. A start already there gives 0.
-
-    ``x0``, ``x1``: ``(..., 2)``; ``radius`` and ``inward`` broadcast against
-    ``x0[..., 0]``, so several tests on a batch run as one vectorised solve. Applied
-    to the players' relative position it is the swept capture test: players that
-    pass through each other within a step are caught.
-    """
-    sign = np.where(inward, 1.0, -1.0)
-    return _crossing(np.asarray(x0, float), np.asarray(x1, float), np.square(radius), sign)
-
-
-def _crossing(
-    x0: np.ndarray, x1: np.ndarray, r2: np.ndarray | float, sign: np.ndarray
-) -> np.ndarray:
-    """:func:`segment_circle_crossing` with squared radii and signs (+1 entering,
-    -1 leaving) precomputed, for the core's hot loop."""
-    e = x1 - x0
-    a = dot2(e, e)
-    b = dot2(x0, e)
-    # f(lam) = |x0 + lam e|^2 - r^2 = a lam^2 + 2 b lam + f0; we want the first lam
-    # with sign * f(lam) <= 0: the smaller root when entering, the larger when leaving
-    f0 = dot2(x0, x0) - r2
-    disc = b * b - a * f0  # >= 0 iff the segment's line meets the circle
-    lam = (-b - sign * np.sqrt(np.maximum(disc, 0.0))) / np.maximum(a, _EPS)
-    root = (a > _EPS) & (disc >= 0.0) & (lam >= 0.0) & (lam <= 1.0)
-    return np.where(sign * f0 <= 0.0, 0.0, np.where(root, lam, np.inf))
 
 
 def first_distance_crossing(d0: np.ndarray, d1: np.ndarray, radius: float) -> np.ndarray:
