@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from cone_env.geometry import APEX_RADIUS, dot2, put_rows
-from cone_env.kernel import step_games
+from cone_env.kernel import observe_games, step_games
 from cone_env.params import GameParams
 
 __all__ = [
@@ -108,6 +108,13 @@ def as_real_actions(
     one check of every env's and policy's commands. Complex values (numpy would drop
     the imaginary part with only a warning), strings, ragged lists and ``None`` are
     refused, as is any other shape (numpy would reshape ``2n`` numbers silently)."""
+    if type(actions) is np.ndarray and actions.shape == shape and actions.dtype.kind == "f":
+        # the common case, cheaply (the envs check one agent's (2,) command each step)
+        a = actions.astype(np.float64)
+        if (
+            all(map(math.isfinite, a.ravel().tolist())) if a.size <= 8 else np.isfinite(a).all()
+        ):
+            return a
     try:
         raw = np.asarray(actions)
         a = np.array(raw, dtype=np.float64) if raw.dtype.kind in "biufO" else None
@@ -338,25 +345,9 @@ class BatchGame:
         sensed, so nothing about an unsensed defender reaches the attacker. Values
         lie in the spaces' bounds by construction (positions stay in ``R_E``).
         """
-        # float32 from the start: each entry is computed in float64 and rounded once
-        # on assignment, as astype would
         out = np.empty((2, self.batch_size, OBS_DIM), dtype=np.float32)
-        scaled = self.pos * self._obs_scale
-        d = self.pos[0] - self.pos[1]
-        seen = dot2(d, d) <= self._rho_a2
-        out[:, :, 0:2] = scaled  # own positions
-        out[0, :, 2:4] = scaled[1]
-        out[0, :, 4] = 1.0
-        if self.done.any():
-            active = ~self.done
-            seen &= active
-            out[0, :, 2:4] = np.where(active[:, None], scaled[1], 0.0)
-            out[0, :, 4] = active
-        # np.where, not a product: -0.0 would reveal the sign of a hidden coordinate
-        out[1, :, 2:4] = np.where(seen[:, None], scaled[0], 0.0)
-        out[1, :, 4] = seen
-        out[:, :, 5] = self.t_steps * self._t_scale
-        out[:, :, 6] = self._remaining
+        observe_games(self.pos, self.done, self.t_steps, self._remaining, self._rho_a2,
+                      self._obs_scale, self._t_scale, out)
         return out[0], out[1]
 
     def observe_defender(self) -> np.ndarray:

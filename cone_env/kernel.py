@@ -25,7 +25,7 @@ from numba import njit
 
 from cone_env.geometry import clamp, crossing, slide
 
-__all__ = ["UNIT2", "scale_to_unit", "step_games"]
+__all__ = ["UNIT2", "observe_games", "scale_to_unit", "step_games"]
 
 UNIT2 = 1.0 + 1e-12
 """Commands of squared norm up to this act as given; above, as their unit direction."""
@@ -143,3 +143,37 @@ def step_games(
             pos[1, i, 0], pos[1, i, 1] = entry[i, eng, 0], entry[i, eng, 1]
             remaining[i] = (n - eng) / n
     return ended
+
+
+@njit(cache=True)
+def observe_games(
+    pos: np.ndarray,
+    done: np.ndarray,
+    t_steps: np.ndarray,
+    remaining: np.ndarray,
+    rho_a2: float,
+    obs_scale: float,
+    t_scale: float,
+    out: np.ndarray,
+) -> None:
+    """Both players' observations of every game into ``out`` (2, B, 7) float32 (the
+    tables of :mod:`cone_env.core`): each entry computed in float64 and rounded once.
+    The attacker's defender entries are exactly +0.0 unless it senses the defender,
+    so nothing (not even a sign) of an unsensed defender reaches it."""
+    for i in range(pos.shape[1]):
+        active = not done[i]
+        dx = pos[0, i, 0] - pos[1, i, 0]
+        dy = pos[0, i, 1] - pos[1, i, 1]
+        seen = active and dx * dx + dy * dy <= rho_a2
+        xd, yd = pos[0, i, 0] * obs_scale, pos[0, i, 1] * obs_scale
+        xa, ya = pos[1, i, 0] * obs_scale, pos[1, i, 1] * obs_scale
+        t = t_steps[i] * t_scale
+        out[0, i, 0], out[0, i, 1] = xd, yd
+        out[0, i, 2], out[0, i, 3] = (xa, ya) if active else (0.0, 0.0)
+        out[0, i, 4] = 1.0 if active else 0.0
+        out[1, i, 0], out[1, i, 1] = xa, ya
+        out[1, i, 2], out[1, i, 3] = (xd, yd) if seen else (0.0, 0.0)
+        out[1, i, 4] = 1.0 if seen else 0.0
+        for k in range(2):
+            out[k, i, 5] = t
+            out[k, i, 6] = remaining[i]

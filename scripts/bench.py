@@ -182,6 +182,9 @@ def _mpe_simple_tag() -> Any:
 def core_rate(p: GameParams, b: int, budget: float) -> tuple[float, float, int]:
     """(wall s, CPU s, env-steps) of the batched core at batch ``b`` under pre-sampled
     random actions, finished games reset (also used by scripts/bench_versus.py)."""
+    warm = BatchGame(p, 1)  # a compiled core loads its code on the first step: not timed
+    warm.reset(0)
+    warm.step(np.zeros((1, 2)), np.zeros((1, 2)))
     game = BatchGame(p, b)
     game.reset(trial_seeds(0, b))
     acts = np.random.default_rng(1).uniform(-1, 1, (64, 2, b, 2))
