@@ -46,9 +46,11 @@ __all__ = [
     "DefenderEnv",
     "RoleGame",
     "SingleAgentEnv",
+    "check_seed",
     "make_role_game",
     "radial_until_sensed",
     "register_envs",
+    "role_spaces",
 ]
 
 
@@ -75,6 +77,12 @@ MAX_EPISODE_STEPS = 5000
 """``max_episode_steps`` the Gymnasium ids are registered with: about twice the
 length of an analytic-opponent episode of :data:`VIEW_ATTACKERS` attackers (about
 240 steps each), so the limit only ends episodes a policy stalls."""
+
+
+def role_spaces() -> tuple[spaces.Box, spaces.Box]:
+    """The observation and action spaces of one role (the same for both roles)."""
+    low, high = obs_bounds()
+    return spaces.Box(low, high, (OBS_DIM,), np.float32), spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
 def check_seed(seed: Any) -> int | None:
@@ -280,9 +288,7 @@ class SingleAgentEnv(gym.Env):
         self.core = make_role_game(self.role, opponent, params, 1, dict(kwargs))
         self.params = self.core.params
         self.opponent_spec = opponent if isinstance(opponent, str) else opponent.name
-        low, high = obs_bounds()
-        self.observation_space = spaces.Box(low, high, (OBS_DIM,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space, self.action_space = role_spaces()
         self.render_mode = render_mode
         self._renderer: Any = None
         if render_mode is not None:

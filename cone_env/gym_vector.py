@@ -25,12 +25,11 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from cone_env.core import OBS_DIM, Event, obs_bounds
-from cone_env.gym_env import check_seed, make_role_game
+from cone_env.core import Event
+from cone_env.gym_env import check_seed, make_role_game, role_spaces
 from cone_env.params import GameParams
 from cone_env.policy import Policy
 
@@ -58,9 +57,7 @@ class RoleVectorEnv(VectorEnv):
         self.params = self.core.params
         self.role = role
         self.num_envs = int(num_envs)
-        low, high = obs_bounds()
-        self.single_observation_space = spaces.Box(low, high, (OBS_DIM,), np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.single_observation_space, self.single_action_space = role_spaces()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._started = False

@@ -44,11 +44,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from cone_env.core import OBS_DIM, Event, as_real_actions, obs_bounds
-from cone_env.gym_env import check_seed, make_role_game
+from cone_env.core import Event, as_real_actions
+from cone_env.gym_env import check_seed, make_role_game, role_spaces
 from cone_env.params import GameParams
 from cone_env.policy import Policy
 
@@ -77,12 +76,7 @@ class ConeVecEnv(VecEnv):
         # kwargs: RoleGame options (cone_env.gym_env.ROLE_OPTIONS) and GameParams fields
         self.core = make_role_game(role, opponent, params, num_envs, dict(kwargs))
         self.params = self.core.params
-        low, high = obs_bounds()
-        super().__init__(
-            num_envs,
-            spaces.Box(low, high, (OBS_DIM,), np.float32),
-            spaces.Box(-1.0, 1.0, (2,), np.float32),
-        )
+        super().__init__(num_envs, *role_spaces())
         self.role = role
         self._actions = np.zeros((num_envs, 2))
         # the envs that have been reset (by reset() or env_method("reset")): the batch
