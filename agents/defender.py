@@ -36,8 +36,9 @@ from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
-from cone_env.geometry import apollonius_circle, dot2, put_rows, unit, unit_rows
+from cone_env.geometry import apollonius, apollonius_circle, dot2, put_rows, unit, unit_rows
 from cone_env.params import GameParams
 from cone_env.policy import Policy, engagement_index
 from cone_env.theory import stackelberg_full, stackelberg_simplified
@@ -111,6 +112,51 @@ def warn_if_lost_from_the_centre(params: GameParams, who: str) -> None:
         )
 
 
+@njit(cache=True)
+def phase_laws(
+    phase: np.ndarray,
+    xd: np.ndarray,
+    xa: np.ndarray,
+    vel: np.ndarray,
+    ac_c0: np.ndarray,
+    ac_r0: np.ndarray,
+    const: tuple[float, float, float, float, float],
+    out: np.ndarray,
+) -> None:
+    """Each row's command by its phase: idle, stand still; approach, the planned
+    velocity ``vel``; pursue, eq. pursuit, ``(r_C(t0) + eps - r_C(t)) x_AD + nu y(t)``
+    normalised (Lemma 1; the AC of the pursuit's start is ``ac_c0``, ``ac_r0``), or
+    straight at the attacker within one step of it, where the law's guard term still
+    pulls sideways (y(t) tends to x_A - x_C(t0), not 0) and could step past it in
+    discrete time; restart, to the target centre at full speed, landing on it."""
+    eps, nu, gamma, close_r, dt = const
+    for i in range(phase.shape[0]):
+        ph = phase[i]
+        ux = uy = 0.0
+        if ph == APPROACH:
+            ux, uy = vel[i, 0], vel[i, 1]
+        elif ph == PURSUE:
+            dx, dy = xa[i, 0] - xd[i, 0], xa[i, 1] - xd[i, 1]
+            dist = math.sqrt(dx * dx + dy * dy)
+            cx, cy, r = apollonius(xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1], nu, dist)
+            m = max(dist, 1e-300)
+            lx, ly = dx / m, dy / m  # the line of sight, unit
+            if r / gamma <= close_r:
+                ux, uy = lx, ly
+            else:
+                k = ac_r0[i] + eps - r
+                wx = k * lx + nu * (cx - ac_c0[i, 0])
+                wy = k * ly + nu * (cy - ac_c0[i, 1])
+                n = max(math.sqrt(wx * wx + wy * wy), 1e-300)
+                ux, uy = wx / n, wy / n
+        elif ph == RESTART:
+            r = math.sqrt(xd[i, 0] * xd[i, 0] + xd[i, 1] * xd[i, 1])
+            m = max(r, 1e-300)
+            f = min(r / dt, 1.0)
+            ux, uy = -(xd[i, 0] / m) * f, -(xd[i, 1] / m) * f
+        out[i, 0], out[i, 1] = ux, uy
+
+
 class AnalyticDefender(Policy):
     """The paper's defender (see the module docstring for the phases).
 
@@ -153,6 +199,12 @@ class AnalyticDefender(Policy):
         self.planning_time_s = 0.0
         self.plans = 0
         self._steps_per_unit_time = params.max_engagement_time / params.dt
+        p = params
+        # the constants of phase_laws: the pursuit's guard (within one step of the
+        # attacker it heads straight at it) and the restart's step
+        self._law_const = (
+            self.epsilon, p.nu, p.gamma, p.capture_radius + (1.0 + p.nu) * p.dt, p.dt
+        )
         self.reset(0)
 
     # ------------------------------------------------------------------ state
@@ -166,11 +218,7 @@ class AnalyticDefender(Policy):
         self.via_centre = np.zeros(b, dtype=bool)
         self.ac_c0 = np.zeros((b, 2))
         self.ac_r0 = np.zeros(b)
-        # each phase's command for every row (IDLE's stays zero), so a step's commands
-        # are one gather by phase; the APPROACH row is the planned approach velocity
-        self._laws = np.zeros((4, b, 2))
-        self._rows = np.arange(b)
-        self.vel = self._laws[APPROACH]
+        self.vel = np.zeros((b, 2))  # the planned approach velocity
         self.dir_a0 = np.zeros((b, 2))  # the attacker's entry direction
         # one row of the log per engagement (see engagement_log)
         self.log_capturable = np.zeros((b, n), dtype=bool)
@@ -240,15 +288,10 @@ class AnalyticDefender(Policy):
                 n_phase = np.bincount(phase, minlength=4)
             if n_phase[APPROACH]:
                 self._approach(approach, xd, xa, k)
-        # each row's command is its phase's law (idle: stand still); a law is updated
-        # only when some row follows it, and only those rows read it
-        laws = self._laws
-        if n_phase[PURSUE]:
-            laws[PURSUE] = self._pursue(xd, xa, d, np.sqrt(d2))
-        if n_phase[RESTART]:
-            r = np.sqrt(dot2(xd, xd))[:, None]
-            laws[RESTART] = -(xd / np.maximum(r, 1e-300)) * np.minimum(r / p.dt, 1.0)
-        return laws[phase, self._rows]
+        # each row's command is its phase's law (compiled, row by row)
+        out = np.empty((len(o), 2))
+        phase_laws(phase, xd, xa, self.vel, self.ac_c0, self.ac_r0, self._law_const, out)
+        return out
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
         return engagement_index(obs, self.params.num_attackers)
@@ -352,26 +395,6 @@ class AnalyticDefender(Policy):
         self.log_t_pursuit[rows, eng] = k * self.params.dt
         self.log_ac_centre[rows, eng] = c
         self.log_ac_radius[rows, eng] = r
-
-    def _pursue(
-        self, xd: np.ndarray, xa: np.ndarray, d: np.ndarray, dist: np.ndarray
-    ) -> np.ndarray:
-        """eq. pursuit: (r_C(t0) + eps - r_C(t)) x_AD + nu y(t), normalised (Lemma 1),
-        for every row (the AC of the pursuit's start is ``ac_c0``, ``ac_r0``; ``d`` is
-        ``xa - xd``, ``dist`` its length).
-
-        Within one step of the attacker the law's guard term still pulls sideways
-        (y(t) tends to x_A - x_C(t0), not 0), which in discrete time can step past
-        the attacker; there the defender heads straight at it.
-        """
-        p = self.params
-        c, r = apollonius_circle(xa, xd, p.nu, dist)
-        los = d / np.maximum(dist, 1e-300)[:, None]  # unit_rows(d), its norm known
-        w = (self.ac_r0 + self.epsilon - r)[:, None] * los + p.nu * (c - self.ac_c0)
-        close = r / p.gamma <= p.capture_radius + (1.0 + p.nu) * p.dt
-        if not np.count_nonzero(close):
-            return unit_rows(w)
-        return np.where(close[:, None], los, unit_rows(w))
 
     # convenience for benchmarks and the CLI
     def planning_ms_per_arrival(self) -> float:

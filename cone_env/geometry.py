@@ -20,6 +20,7 @@ from cone_env.params import GameParams
 
 __all__ = [
     "angle",
+    "apollonius",
     "apollonius_circle",
     "clamp",
     "clamp_to_disc",
@@ -66,23 +67,45 @@ def angle(x: np.ndarray) -> np.ndarray:
     return np.arctan2(x[..., 1], x[..., 0])
 
 
-def apollonius_circle(
-    xa: np.ndarray, xd: np.ndarray, nu: float, distance: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Centre ``alpha xa - beta xd`` and radius ``gamma |xa - xd|`` (eq. AC).
-
-    ``distance``: ``|xa - xd|`` (as ``sqrt(dot2(d, d))``) when the caller has it already.
-    """
-    xa = np.asarray(xa, dtype=np.float64)
-    xd = np.asarray(xd, dtype=np.float64)
+@njit(cache=True)
+def apollonius(
+    xax: float, xay: float, xdx: float, xdy: float, nu: float, distance: float
+) -> tuple[float, float, float]:
+    """Centre ``alpha xa - beta xd`` and radius ``gamma |xa - xd|`` (eq. AC) of one pair;
+    ``distance`` is ``|xa - xd|``."""
     alpha = 1.0 / (1.0 - nu * nu)
     gamma = nu * alpha
     beta = nu * gamma
-    centre = alpha * xa - beta * xd
+    return alpha * xax - beta * xdx, alpha * xay - beta * xdy, gamma * distance
+
+
+@njit(cache=True)
+def _apollonius_rows(xa: np.ndarray, xd: np.ndarray, nu: float, dist: np.ndarray,
+                     centre: np.ndarray, radius: np.ndarray) -> None:
+    for i in range(xa.shape[0]):
+        centre[i, 0], centre[i, 1], radius[i] = apollonius(
+            xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1], nu, dist[i]
+        )
+
+
+def apollonius_circle(
+    xa: np.ndarray, xd: np.ndarray, nu: float, distance: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centres ``alpha xa - beta xd`` and radii ``gamma |xa - xd|`` (eq. AC; the compiled
+    :func:`apollonius` over broadcast ``(..., 2)`` arrays).
+
+    ``distance``: ``|xa - xd|`` (as ``sqrt(dot2(d, d))``) when the caller has it already.
+    """
+    xa, xd = np.broadcast_arrays(np.asarray(xa, np.float64), np.asarray(xd, np.float64))
     if distance is None:
         d = xa - xd
         distance = np.sqrt(dot2(d, d))
-    return centre, gamma * distance
+    shape = xa.shape[:-1]
+    dist = np.ascontiguousarray(np.broadcast_to(np.asarray(distance, np.float64), shape))
+    centre, radius = np.empty((*shape, 2)), np.empty(shape)
+    _apollonius_rows(_rows(xa), _rows(xd), float(nu), dist.reshape(-1), centre.reshape(-1, 2),
+                     radius.reshape(-1))
+    return centre, (radius[()] if radius.ndim == 0 else radius)
 
 
 @functools.lru_cache(maxsize=64)
