@@ -20,11 +20,13 @@ sensing does not depend on the defender at all.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import ClassVar
 
 import numpy as np
 from cone_env.agents.defender import warn_once
+from numba import njit
 
 from cone_env.geometry import apollonius_circle, dot2, put_rows, unit, unit_rows
 from cone_env.params import GameParams
@@ -41,6 +43,55 @@ __all__ = ["AnalyticAttacker"]
 
 RADIAL, BREACH, EVADE, CAPTURE = 0, 1, 2, 3
 MODE_NAMES = ("radial", "breach", "evade", "capture")
+
+
+@njit(cache=True)
+def start_engagements(
+    o: np.ndarray,
+    steps_per_unit_time: float,
+    r_out: float,
+    mode: np.ndarray,
+    k_near: np.ndarray,
+    cmd: np.ndarray,
+    k: np.ndarray,
+) -> int:
+    """Each row's step in the engagement into ``k`` (the float32 time column read back);
+    rows at a new engagement go radial toward the centre. Returns how many rows must
+    decide now (radial, and sensing the defender)."""
+    n_decide = 0
+    for i in range(o.shape[0]):
+        k[i] = np.rint(o[i, 5] * steps_per_unit_time)
+        if k[i] == 0:
+            mode[i] = RADIAL
+            k_near[i] = np.inf
+            x, y = o[i, 0] * r_out, o[i, 1] * r_out
+            m = max(math.sqrt(x * x + y * y), 1e-300)
+            cmd[i, 0], cmd[i, 1] = -(x / m), -(y / m)
+        if mode[i] == RADIAL and o[i, 4] > 0.5:
+            n_decide += 1
+    return n_decide
+
+
+@njit(cache=True)
+def commands(
+    o: np.ndarray,
+    k: np.ndarray,
+    r_out: float,
+    step: float,
+    mode: np.ndarray,
+    k_near: np.ndarray,
+    goal: np.ndarray,
+    cmd: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The piecewise-constant commands ``cmd``; a row holding a capture point slows down
+    within a step (``step = nu dt``) of it, which it cannot be before ``k_near``."""
+    for i in range(o.shape[0]):
+        f = 1.0
+        if k[i] >= k_near[i] and mode[i] == CAPTURE:
+            gx, gy = goal[i, 0] - o[i, 0] * r_out, goal[i, 1] - o[i, 1] * r_out
+            f = min(math.sqrt(gx * gx + gy * gy) / step, 1.0)
+        out[i, 0], out[i, 1] = cmd[i, 0] * f, cmd[i, 1] * f
 
 
 class AnalyticAttacker(Policy):
@@ -107,28 +158,18 @@ class AnalyticAttacker(Policy):
         # from the float32 observations every step.
         p = self.params
         o = np.asarray(obs, dtype=np.float64)
-        k = np.rint(o[:, 5] * self._steps_per_unit_time)
-        new = k == 0
-        if np.count_nonzero(new):
-            self.mode[new] = RADIAL
-            self.k_near[new] = np.inf
-            self.cmd[new] = -unit_rows(o[new, 0:2] * p.r_out)
-        decide = (self.mode == RADIAL) & (o[:, 4] > 0.5)
-        if np.count_nonzero(decide):
-            rows = decide.nonzero()[0]
+        k = np.empty(len(o))
+        n_decide = start_engagements(o, self._steps_per_unit_time, p.r_out, self.mode,
+                                     self.k_near, self.cmd, k)
+        if n_decide:
+            rows = ((self.mode == RADIAL) & (o[:, 4] > 0.5)).nonzero()[0]
             # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
             o_r = o.take(rows, 0)
             eng = engagement_index(o_r, p.num_attackers)
             self._decide(rows, o_r[:, 0:2] * p.r_out, o_r[:, 2:4] * p.r_out, eng, k[rows])
-        # capture points are reached and held: slow down within a step of the goal,
-        # which no row can be before its k_near (elsewhere the factor is exactly 1)
-        if not np.count_nonzero(k >= self.k_near):
-            return self.cmd.copy()
-        hold = self.mode == CAPTURE
-        # (computed on the whole batch, cheaper than picking the rows at these sizes)
-        to_goal = self.goal - o[:, 0:2] * p.r_out
-        slow = np.minimum(np.sqrt(dot2(to_goal, to_goal)) / (p.nu * p.dt), 1.0)
-        return self.cmd * np.where(hold, slow, 1.0)[:, None]
+        out = np.empty((len(o), 2))
+        commands(o, k, p.r_out, p.nu * p.dt, self.mode, self.k_near, self.goal, self.cmd, out)
+        return out
 
     def _decide(
         self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray, k: np.ndarray
