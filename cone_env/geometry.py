@@ -81,10 +81,15 @@ def apollonius(
 
 @njit(cache=True)
 def _apollonius_rows(xa: np.ndarray, xd: np.ndarray, nu: float, dist: np.ndarray,
-                     centre: np.ndarray, radius: np.ndarray) -> None:
+                     known: bool, centre: np.ndarray, radius: np.ndarray) -> None:
     for i in range(xa.shape[0]):
+        if known:
+            d = dist[i]
+        else:  # sqrt(dot2(xa - xd, xa - xd)), the same bits
+            dx, dy = xa[i, 0] - xd[i, 0], xa[i, 1] - xd[i, 1]
+            d = math.sqrt(dx * dx + dy * dy)
         centre[i, 0], centre[i, 1], radius[i] = apollonius(
-            xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1], nu, dist[i]
+            xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1], nu, d
         )
 
 
@@ -96,15 +101,17 @@ def apollonius_circle(
 
     ``distance``: ``|xa - xd|`` (as ``sqrt(dot2(d, d))``) when the caller has it already.
     """
-    xa, xd = np.broadcast_arrays(np.asarray(xa, np.float64), np.asarray(xd, np.float64))
-    if distance is None:
-        d = xa - xd
-        distance = np.sqrt(dot2(d, d))
+    xa, xd = np.asarray(xa, np.float64), np.asarray(xd, np.float64)
+    if xa.shape != xd.shape:
+        xa, xd = np.broadcast_arrays(xa, xd)
     shape = xa.shape[:-1]
-    dist = np.ascontiguousarray(np.broadcast_to(np.asarray(distance, np.float64), shape))
+    known = distance is not None
+    dist = np.zeros(1)
+    if known:
+        dist = np.ascontiguousarray(np.broadcast_to(np.asarray(distance, np.float64), shape))
     centre, radius = np.empty((*shape, 2)), np.empty(shape)
-    _apollonius_rows(_rows(xa), _rows(xd), float(nu), dist.reshape(-1), centre.reshape(-1, 2),
-                     radius.reshape(-1))
+    _apollonius_rows(_rows(xa), _rows(xd), float(nu), dist.reshape(-1), known,
+                     centre.reshape(-1, 2), radius.reshape(-1))
     return centre, (radius[()] if radius.ndim == 0 else radius)
 
 

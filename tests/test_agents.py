@@ -774,3 +774,29 @@ def test_the_attacker_slows_down_at_its_goal_exactly_as_the_unguarded_law(seed: 
         assert a.mismatches == 0, p
         total += a.slowed
     assert total >= 5  # the slow-down happened
+
+
+def test_the_compiled_agents_play_as_their_python_source() -> None:
+    """The analytic agents' compiled per-step laws (and the geometry they call) give,
+    under ``NUMBA_DISABLE_JIT=1``, the same outcomes and event points bit for bit."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib\n"
+        "from cone_env.evaluate import evaluate\n"
+        "from cone_env.params import GameParams\n"
+        "r = evaluate('analytic', 'analytic', GameParams(phi=2.2), trials=3, attackers=6,"
+        " seed=4)\n"
+        "print(hashlib.sha256(r.outcomes.tobytes() + r.event_points.tobytes()).hexdigest())\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    r = evaluate("analytic", "analytic", GameParams(phi=2.2), trials=3, attackers=6, seed=4)
+    assert (r.outcomes > 0).all()
+    compiled = hashlib.sha256(r.outcomes.tobytes() + r.event_points.tobytes()).hexdigest()
+    assert out.stdout.strip() == compiled
