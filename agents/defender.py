@@ -157,6 +157,67 @@ def phase_laws(
         out[i, 0], out[i, 1] = ux, uy
 
 
+@njit(cache=True)
+def read_steps(
+    o: np.ndarray,
+    r_out: float,
+    steps_per_unit_time: float,
+    phase: np.ndarray,
+    x: np.ndarray,
+    k: np.ndarray,
+) -> int:
+    """Both positions (``x``, (n, 4)) and the step in the engagement (``k``; float32
+    cannot hold the time exactly) from the observations; rows without an attacker go
+    idle. Returns how many rows start an engagement (an attacker at step 0)."""
+    n_new = 0
+    for i in range(o.shape[0]):
+        for j in range(4):
+            x[i, j] = o[i, j] * r_out
+        k[i] = np.int64(np.rint(o[i, 5] * steps_per_unit_time))
+        if not o[i, 4] > 0.5:
+            phase[i] = IDLE
+        elif k[i] == 0:
+            n_new += 1
+    return n_new
+
+
+@njit(cache=True)
+def approach_events(
+    phase: np.ndarray,
+    x: np.ndarray,
+    k: np.ndarray,
+    k_eng: np.ndarray,
+    dir_a0: np.ndarray,
+    via_centre: np.ndarray,
+    const: tuple[float, float, float, float, bool, bool],
+    start: np.ndarray,
+    sensed: np.ndarray,
+    redo: np.ndarray,
+) -> tuple[int, int]:
+    """For the approaching rows: ``start`` (pursuit begins: the attacker senses the
+    defender, or the planned step came; ``sensed`` says which) and, for the others,
+    ``redo`` (re-aim: the attacker strayed from its predicted radial path, every step
+    in closed loop, and at each leg of a path through the centre). Returns the counts."""
+    rho2, r_out, nu_dt, tol2, closed_loop, nonconvex = const
+    n_start = n_redo = 0
+    for i in range(phase.shape[0]):
+        start[i] = sensed[i] = redo[i] = False
+        if phase[i] != APPROACH:
+            continue
+        dx, dy = x[i, 2] - x[i, 0], x[i, 3] - x[i, 1]
+        sensed[i] = dx * dx + dy * dy <= rho2
+        if sensed[i] or k[i] >= k_eng[i]:
+            start[i] = True
+            n_start += 1
+            continue
+        r = r_out - nu_dt * k[i]
+        ox, oy = x[i, 2] - r * dir_a0[i, 0], x[i, 3] - r * dir_a0[i, 1]
+        if ox * ox + oy * oy > tol2 or closed_loop or (nonconvex and via_centre[i]):
+            redo[i] = True
+            n_redo += 1
+    return n_start, n_redo
+
+
 class AnalyticDefender(Policy):
     """The paper's defender (see the module docstring for the phases).
 
@@ -205,6 +266,12 @@ class AnalyticDefender(Policy):
         self._law_const = (
             self.epsilon, p.nu, p.gamma, p.capture_radius + (1.0 + p.nu) * p.dt, p.dt
         )
+        # approach_events: the sensing test (with a hair of slack for float32
+        # observations), the attacker's predicted radial path, the re-aim threshold
+        self._event_const = (
+            p.rho_a**2 * (1.0 + 1e-9), p.r_out, p.nu * p.dt, (1e-5 * p.r_out) ** 2,
+            self.closed_loop, bool(p.phi > np.pi / 2),
+        )
         self.reset(0)
 
     # ------------------------------------------------------------------ state
@@ -252,45 +319,33 @@ class AnalyticDefender(Policy):
 
     # ------------------------------------------------------------------- act
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        # Each phase's law is evaluated on the whole batch and the rows picked by
-        # phase: at the batch sizes of the evaluator, numpy's per-call cost, not the
-        # arithmetic, is what counts, and elementwise laws give every row the same
-        # bits whatever rows they are computed with.
+        # The per-step work is compiled, row by row (read the observation, find the
+        # rows whose phase changes, each phase's law); the plans and the changes of
+        # phase, which few rows need in a step, are batched numpy over those rows.
         p = self.params
         o = np.asarray(obs, dtype=np.float64)
-        x = o[:, 0:4] * p.r_out
+        n = len(o)
+        x, k = np.empty((n, 4)), np.empty(n, dtype=np.int64)
+        if read_steps(o, p.r_out, self._steps_per_unit_time, self.phase, x, k):
+            new = (o[:, 4] > 0.5) & (k == 0)
+            self._plan(np.flatnonzero(new), x[:, 0:2], x[:, 2:4], self._engagement_index(o))
         xd, xa = x[:, 0:2], x[:, 2:4]
-        active = o[:, 4] > 0.5
-        # steps into the engagement (float32 cannot hold the time exactly)
-        k = np.rint(o[:, 5] * self._steps_per_unit_time).astype(np.int64)
-        if np.count_nonzero(active) < active.size:
-            self.phase[~active] = IDLE
-        new = active & (k == 0)
-        if np.count_nonzero(new):
-            self._plan(np.flatnonzero(new), xd, xa, self._engagement_index(o))
-
-        phase = self.phase
-        n_phase = np.bincount(phase, minlength=4)  # rows in each phase
-        d = xa - xd
-        d2 = dot2(d, d)
-        if n_phase[APPROACH]:
-            approach = phase == APPROACH
-            # full information starts when the attacker senses us, or at the planned time
-            sensed = d2 <= p.rho_a**2 * (1.0 + 1e-9)
-            start = approach & (sensed | (k >= self.k_eng))
-            if np.count_nonzero(start):
-                rows = np.flatnonzero(start)
-                eng = self._engagement_index(o)[rows]
-                early = sensed[rows] & (k[rows] < self.k_eng[rows])
-                self.log_sensed_early[rows[early], eng[early]] = True
-                self._start_pursuit(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows], eng)
-                approach &= ~start
-                n_phase = np.bincount(phase, minlength=4)
-            if n_phase[APPROACH]:
-                self._approach(approach, xd, xa, k)
-        # each row's command is its phase's law (compiled, row by row)
-        out = np.empty((len(o), 2))
-        phase_laws(phase, xd, xa, self.vel, self.ac_c0, self.ac_r0, self._law_const, out)
+        start, sensed, redo = (np.empty(n, dtype=bool) for _ in range(3))
+        n_start, n_redo = approach_events(
+            self.phase, x, k, self.k_eng, self.dir_a0, self.via_centre, self._event_const,
+            start, sensed, redo,
+        )
+        if n_start:  # full information: the attacker senses us, or the planned time came
+            rows = np.flatnonzero(start)
+            eng = self._engagement_index(o)[rows]
+            early = sensed[rows] & (k[rows] < self.k_eng[rows])
+            self.log_sensed_early[rows[early], eng[early]] = True
+            self._start_pursuit(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows], eng)
+        if n_redo:  # the attacker strayed from its predicted path: re-aim
+            rows = np.flatnonzero(redo)
+            self._aim(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows])
+        out = np.empty((n, 2))
+        phase_laws(self.phase, xd, xa, self.vel, self.ac_c0, self.ac_r0, self._law_const, out)
         return out
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
@@ -333,25 +388,6 @@ class AnalyticDefender(Policy):
         self.phase[rows] = np.where(ok, APPROACH, RESTART)
         put_rows(self.dir_a0, rows, unit(ta0))
         self._aim(rows, xd0, xa0, np.zeros(len(rows), dtype=np.int64))
-
-    def _approach(
-        self, approach: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray
-    ) -> None:
-        """Keep the planned constant velocity ``vel`` of the rows in ``approach`` while
-        the attacker keeps to its predicted radial path; re-aim (:meth:`_aim`) where it
-        strays, and on a path through the centre at each leg."""
-        p = self.params
-        pred = (p.r_out - p.nu * p.dt * k)[:, None] * self.dir_a0
-        off = xa - pred
-        redo = dot2(off, off) > (1e-5 * p.r_out) ** 2
-        if self.closed_loop:
-            redo[:] = True
-        if p.phi > np.pi / 2:  # (only a non-convex cone has paths through the centre)
-            redo |= self.via_centre
-        redo &= approach
-        if np.count_nonzero(redo):
-            rows = np.flatnonzero(redo)
-            self._aim(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows])
 
     def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> None:
         """Set ``vel`` of ``rows`` to the velocity that reaches the engagement point
