@@ -43,8 +43,8 @@ $(CHROMIUM):
 	  ($(SUDO) apt-get update -q && \
 	   $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium)
 
-# the paper's experiments at 30 trials x 100 arrivals per run (under 2 minutes); the full size
-# (100 trials per run, about 4 minutes here) is `$(BIN)/cone-eval paper --out results/paper-full`
+# the paper's experiments at 30 trials x 100 arrivals per run (under 30 s); the full size
+# (100 trials per run, about 1.5 minutes here) is `$(BIN)/cone-eval paper --out results/paper-full`
 demo: setup
 	$(BIN)/cone-eval paper --out results/paper --trials 30 --attackers 100
 	@echo "results: results/paper/REPORT.md, results/paper/summary.json, results/paper/*.png"
