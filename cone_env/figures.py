@@ -302,22 +302,38 @@ def fig_capture_percentage(
 
 # --------------------------------------------------------------------- full dynamics
 def _band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over trials and the Student-t 95% confidence band of the mean, per arrival."""
-    from cone_env.evaluate import t_quantile_975
+    """Mean over trials of capture-percentage curves (trials x arrivals) and, per arrival
+    count ``n``, the 95% interval of the report (:func:`cone_env.evaluate.capture_ci95`, the
+    first ``n`` arrivals of each trial a cluster): the band ends at the printed interval."""
+    from cone_env.evaluate import capture_ci95
 
     curves = np.asarray(curves, dtype=np.float64)
     m = curves.mean(axis=0)
-    t_n = curves.shape[0]
+    if curves.shape[0] < 2:
+        return m, m, m
+    ci = np.array([capture_ci95(curves[:, j], j + 1)[1] for j in range(curves.shape[1])])
+    return m, ci[:, 0], ci[:, 1]
+
+
+def _difference_band(diff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over trials of paired differences of curves and its Student-t 95% band."""
+    from cone_env.evaluate import t_quantile_975
+
+    diff = np.asarray(diff, dtype=np.float64)
+    m = diff.mean(axis=0)
+    t_n = diff.shape[0]
     if t_n < 2:
         return m, m, m
-    half = t_quantile_975(t_n - 1) * curves.std(axis=0, ddof=1) / math.sqrt(t_n)
+    half = t_quantile_975(t_n - 1) * diff.std(axis=0, ddof=1) / math.sqrt(t_n)
     return m, m - half, m + half
 
 
 def _final_ci(curves: np.ndarray) -> tuple[float, float, float]:
-    from cone_env.evaluate import mean_ci95
+    """The final capture percentage and its interval, as the report prints them."""
+    from cone_env.evaluate import capture_ci95
 
-    m, (lo, hi) = mean_ci95(np.asarray(curves)[:, -1])
+    c = np.asarray(curves)
+    m, (lo, hi) = capture_ci95(c[:, -1], c.shape[1])
     return m, lo, hi
 
 
@@ -535,8 +551,8 @@ def fig_convergence(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8.5, loc="lower right")
     ax.set_title(f"Step-size convergence, analytic vs analytic   [{params.short()}]", fontsize=10)
-    d, dlo, dhi = _band(b - a)
-    fd = _final_ci(b - a)[0]
+    d, dlo, dhi = _difference_band(b - a)
+    fd = float(np.mean(np.asarray(b - a)[:, -1]))
     ax2.fill_between(n, dlo, dhi, color="0.5", alpha=0.3, lw=0, label="95% CI (paired)")
     short = names or labels
     ax2.plot(n, d, color="k", lw=1.5, label=f"{short[1]} − {short[0]}: {fd:+.2f} pp")
