@@ -370,13 +370,17 @@ class BatchGame:
         out[:, 7] = self._remaining
         return out.astype(np.float32)
 
+    def count_columns(self) -> dict[str, np.ndarray]:
+        """Outcome counts and engagement index of every game, by ``infos`` key (views)."""
+        c = self.counts
+        return {
+            "captures": c[:, Event.CAPTURE],
+            "breaches": c[:, Event.BREACH],
+            "evasions": c[:, Event.EVASION],
+            "timeouts": c[:, Event.TIMEOUT],
+            "engagement": self.engagement,
+        }
+
     def running_counts(self, i: int) -> dict[str, int]:
         """Outcome counts and engagement index of game ``i`` (for ``infos``)."""
-        c = self.counts[i]
-        return {
-            "captures": int(c[Event.CAPTURE]),
-            "breaches": int(c[Event.BREACH]),
-            "evasions": int(c[Event.EVASION]),
-            "timeouts": int(c[Event.TIMEOUT]),
-            "engagement": int(self.engagement[i]),
-        }
+        return {k: int(v[i]) for k, v in self.count_columns().items()}

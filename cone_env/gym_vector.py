@@ -111,13 +111,10 @@ class RoleVectorEnv(VectorEnv):
         """Gymnasium's batched infos: one int array per key with its ``_key`` mask (the
         games in ``mask``, all by default; the others hold 0)."""
         mask = np.ones(self.num_envs, dtype=bool) if mask is None else mask
-        rows = {i: self.core.info(i, int(events[i])) for i in np.flatnonzero(mask)}
+        cols = {"event": events, **self.core.game.count_columns()}  # RoleGame.info's keys
         out: dict[str, Any] = {}
-        for k in next(iter(rows.values())):
-            col = np.zeros(self.num_envs, dtype=np.int64)
-            for i, r in rows.items():
-                col[i] = r[k]
-            out[k], out[f"_{k}"] = col, mask.copy()
+        for k, v in cols.items():
+            out[k], out[f"_{k}"] = np.where(mask, v, 0).astype(np.int64), mask.copy()
         return out
 
 

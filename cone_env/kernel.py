@@ -23,14 +23,12 @@ import math
 import numpy as np
 from numba import njit
 
-from cone_env.geometry import clamp, crossing, slide
+from cone_env.geometry import INF, clamp, crossing, slide
 
 __all__ = ["UNIT2", "observe_games", "scale_to_unit", "step_games"]
 
 UNIT2 = 1.0 + 1e-12
 """Commands of squared norm up to this act as given; above, as their unit direction."""
-
-INF = math.inf
 
 # event codes (cone_env.core.Event; repeated here as compile-time constants)
 _CAPTURE, _BREACH, _EVASION, _TIMEOUT = 1, 2, 3, 4
