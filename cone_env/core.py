@@ -17,8 +17,15 @@ appears on the outer arc at the end of the step in which the previous
 engagement ended; the defender keeps its position.
 
 Randomness: each game owns a ``numpy.random.Generator``. At ``reset`` it draws
-all ``num_attackers`` entry angles of the episode at once, so a game's episode
-depends only on its own seed and the actions, never on its batch neighbours.
+all ``num_attackers`` entry angles of the episode at once (then, for Poisson
+arrivals, their times), so a game's episode depends only on its own seed and the
+actions, never on its batch neighbours.
+
+Game options (docs/variants.md; the defaults are the paper's game): the entry-angle
+distribution, the arrival times (sequential, periodic, Poisson; ``arrivals_at_once``
+per wave), ``max_active`` attacker slots on the field at once, and the defender's
+sensing radius ``rho_d``. With ``max_active = m > 1`` the attackers' arrays are
+slot-major: attacker row ``q * B + i`` is slot ``q`` of game ``i``.
 """
 
 from __future__ import annotations
@@ -30,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from cone_env.geometry import APEX_RADIUS, dot2, put_rows
-from cone_env.kernel import observe_games, step_games
+from cone_env.geometry import APEX_RADIUS
+from cone_env.kernel import admit, observe_games, step_games
 from cone_env.params import GameParams
 
 __all__ = [
@@ -42,7 +49,11 @@ __all__ = [
     "BatchGame",
     "Event",
     "StepResult",
+    "arrival_steps",
     "as_real_actions",
+    "attacker_obs_dim",
+    "defender_obs_dim",
+    "entry_angles",
     "obs_bounds",
     "trial_seeds",
 ]
@@ -83,11 +94,26 @@ ATTACKER_OBS_FIELDS = (
 )
 
 
-def obs_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of both observation vectors (float32)."""
-    low = np.array([-1, -1, -1, -1, 0, 0, 0], dtype=np.float32)
-    high = np.ones(OBS_DIM, dtype=np.float32)
-    return low, high
+def defender_obs_dim(max_active: int = 1) -> int:
+    """Length of the defender's observation: its position, four entries per attacker
+    slot (position, seen, time in its engagement), attackers remaining."""
+    return 3 + 4 * max_active
+
+
+def attacker_obs_dim(max_active: int = 1) -> int:
+    """Length of an attacker slot's observation: the table's 7, and with several slots
+    an eighth, whether the slot holds an attacker."""
+    return OBS_DIM if max_active == 1 else OBS_DIM + 1
+
+
+def obs_bounds(role: str = "defender", max_active: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of a role's observation vector (float32); with the
+    defaults, of both roles' 7-vectors (the paper's game)."""
+    if role == "defender":
+        low = np.array([-1, -1, *([-1, -1, 0, 0] * max_active), 0], dtype=np.float32)
+    else:
+        low = np.array([-1, -1, -1, -1, 0, 0, 0] + [0] * (max_active > 1), dtype=np.float32)
+    return low, np.ones(low.size, dtype=np.float32)
 
 
 def trial_seeds(seed: int, n: int) -> list[int]:
@@ -137,6 +163,47 @@ def as_real_actions(
     return a
 
 
+def entry_angles(params: GameParams, rng: np.random.Generator) -> np.ndarray:
+    """One episode's ``num_attackers`` entry angles in ``[-phi, phi]``, drawn from ``rng``
+    by ``params.entry_angle`` (the paper's uniform draw is one ``uniform`` call)."""
+    p, n = params, params.num_attackers
+    if p.entry_angle == "uniform":
+        return rng.uniform(-p.phi, p.phi, n)
+    if p.entry_angle == "vonmises":
+        # truncated to the cone by rejection: draws continue until n fall inside
+        out = np.empty(n)
+        got = 0
+        while got < n:
+            x = rng.vonmises(p.entry_mean, p.entry_concentration, max(2 * (n - got), 16))
+            x = x[np.abs(x) <= p.phi][: n - got]
+            out[got : got + x.size] = x
+            got += x.size
+        return out
+    w = np.asarray(p.entry_weights)
+    k = w.size
+    width = 2.0 * p.phi / k
+    bins = rng.choice(k, n, p=w / w.sum())
+    return np.minimum(-p.phi + (bins + rng.uniform(0.0, 1.0, n)) * width, p.phi)
+
+
+def arrival_steps(params: GameParams, rng: np.random.Generator) -> np.ndarray:
+    """The episode step at which each attacker is due (wave ``j // arrivals_at_once``),
+    or all -1 for sequential arrivals (the next wave when the field is empty). A wave
+    due at time T arrives at the end of the first step that reaches T; Poisson gaps
+    are drawn from ``rng``, after the entry angles."""
+    p, n, k = params, params.num_attackers, params.arrivals_at_once
+    if p.arrival_times == "sequential":
+        return np.full(n, -1, dtype=np.int64)
+    waves = -(-n // k)
+    if p.arrival_times == "periodic":
+        times = np.arange(waves) * p.period
+    else:
+        times = np.concatenate(([0.0], np.cumsum(rng.exponential(1.0 / p.arrival_rate, waves - 1))))
+    # (a step count past 2**62 is never reached: the episode would take centuries)
+    steps = np.minimum(np.ceil(times / p.dt - 1e-9), 2.0**62).astype(np.int64)
+    return np.repeat(steps, k)[:n]
+
+
 @dataclass
 class StepResult:
     """What one batched step produced, per game (arrays of length B).
@@ -150,11 +217,16 @@ class StepResult:
     event_point: np.ndarray
     """``(B, 2)`` attacker position at the event (NaN-free; zeros where no event)."""
     reward: np.ndarray
-    """Defender reward: +1 on capture, else 0 (the attacker's is its negative)."""
+    """Defender reward: +1 per capture, else 0 (the captured attacker's is its negative)."""
     terminated: np.ndarray
     """The episode ended in this step (all ``num_attackers`` engagements played)."""
     n_ended: int = 0
-    """How many games' engagements ended in this step (``count_nonzero(event)``)."""
+    """How many engagements ended in this step."""
+    slot_event: np.ndarray | None = None
+    """With ``max_active > 1``: ``(m B,)`` each attacker row's event (slot-major); then
+    ``event`` is the first slot's that ended and ``reward`` counts the captures."""
+    slot_point: np.ndarray | None = None
+    """With ``max_active > 1``: ``(m B, 2)`` each attacker row's event point."""
 
 
 class BatchGame:
@@ -177,17 +249,24 @@ class BatchGame:
             raise ValueError(f"params must be a GameParams, got {type(params).__name__}")
         self.params = params
         self.batch_size = b = int(batch_size)
+        self.max_active = m = params.max_active
         n = params.num_attackers
-        self.pos = np.zeros((2, b, 2))
-        self.theta_a0 = np.zeros(b)
-        """Entry angle of each game's active attacker."""
+        self.pos = np.zeros((1 + m, b, 2))
+        self.slot_theta = np.zeros((m, b))
+        """Entry angle of the attacker in each slot."""
+        self.slot_active = np.zeros((m, b), dtype=bool)
+        """Whether each slot holds an attacker."""
+        self.slot_steps = np.zeros((m, b), dtype=np.int64)
+        """Steps played in each slot's engagement."""
         self.arrivals = np.zeros((b, n))
         """Entry angles of all the episode's attackers, drawn at reset."""
+        self.arrival_steps = np.full((b, n), -1, dtype=np.int64)
+        """The episode step at which each attacker is due (-1: sequential arrivals)."""
         self._entry_points = np.zeros((b, n, 2))  # R_out u(arrivals), computed at reset
+        self.spawned = np.zeros(b, dtype=np.int64)
+        """Attackers that have entered the field."""
         self.engagement = np.zeros(b, dtype=np.int64)
-        """Index of the current engagement (= engagements completed)."""
-        self.t_steps = np.zeros(b, dtype=np.int64)
-        """Steps played in the current engagement."""
+        """Engagements completed (with one slot: the index of the current engagement)."""
         self.steps = np.zeros(b, dtype=np.int64)
         """Steps played in the episode."""
         self.counts = np.zeros((b, 5), dtype=np.int64)
@@ -197,8 +276,11 @@ class BatchGame:
         self.rngs: list[np.random.Generator | None] = [None] * b
         self._remaining = np.zeros(b)  # attackers remaining / num_attackers (observations)
         self._rho_a2 = params.rho_a**2
+        self._rho_d2 = params.rho_d**2
         self._obs_scale = 1.0 / params.r_out
         self._t_scale = params.dt / params.max_engagement_time
+        self.defender_obs_dim = defender_obs_dim(m)
+        self.attacker_obs_dim = attacker_obs_dim(m)
         # the kernel's constants and buffers: the commands, and what a step reports
         # (the outer radius is inflated by 1e-12 so an attacker placed on the arc by
         # rounding is not counted as leaving it; numpy's cos and sin, as geometry's)
@@ -214,15 +296,16 @@ class BatchGame:
             params.r0**2,
             (params.r_out * (1 + 1e-12)) ** 2,
             bool(params.phi <= math.pi / 2),
+            int(params.arrivals_at_once),
         )
-        self._u = np.zeros((2, b, 2))
-        self._event = np.zeros(b, dtype=np.int64)
-        self._event_point = np.zeros((b, 2))
+        self._u = np.zeros((1 + m, b, 2))
+        self._event = np.zeros((m, b), dtype=np.int64)
+        self._event_point = np.zeros((m, b, 2))
         self._terminated = np.zeros(b, dtype=bool)
         # the result of a step in which nothing happened, shared and read-only
         nothing = (np.zeros(b, np.int64), np.zeros((b, 2)), np.zeros(b), np.zeros(b, bool))
-        for a in nothing:
-            a.flags.writeable = False
+        for arr in nothing:
+            arr.flags.writeable = False
         self._nothing = StepResult(*nothing)
 
     @property
@@ -232,8 +315,19 @@ class BatchGame:
 
     @property
     def xa(self) -> np.ndarray:
-        """``(B, 2)`` attacker positions (a view of ``pos[1]``)."""
+        """``(B, 2)`` positions of the attackers in the first slot (the only one unless
+        ``max_active > 1``; a view of ``pos[1]``)."""
         return self.pos[1]
+
+    @property
+    def theta_a0(self) -> np.ndarray:
+        """``(B,)`` entry angle of the first slot's attacker (a view)."""
+        return self.slot_theta[0]
+
+    @property
+    def t_steps(self) -> np.ndarray:
+        """``(B,)`` steps played in the first slot's engagement (a view)."""
+        return self.slot_steps[0]
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -269,7 +363,8 @@ class BatchGame:
                 self.rngs[i] = np.random.default_rng(int(s))
             elif self.rngs[i] is None:
                 self.rngs[i] = np.random.default_rng()
-            self.arrivals[i] = self.rngs[i].uniform(-p.phi, p.phi, p.num_attackers)
+            self.arrivals[i] = entry_angles(p, self.rngs[i])
+            self.arrival_steps[i] = arrival_steps(p, self.rngs[i])
         # the entry points once per episode, so that an arrival is a gather
         th = self.arrivals[idx]
         xy = np.empty((*th.shape, 2))
@@ -277,97 +372,125 @@ class BatchGame:
         np.sin(th, out=xy[..., 1])
         xy *= self.params.r_out
         self._entry_points[idx] = xy
-        self.pos[0, idx] = 0.0
+        self.pos[:, idx] = 0.0
         self.engagement[idx] = 0
         self.steps[idx] = 0
         self.counts[idx] = 0
         self.done[idx] = False
-        self._spawn(idx, self.engagement[idx])
+        self.slot_active[:, idx] = False
+        self.slot_steps[:, idx] = 0
+        self.spawned[idx] = 0
+        self._remaining[idx] = 1.0
+        for i in idx:  # the first wave, at t = 0
+            admit(
+                int(i), self.pos, self._entry_points, self.arrivals, self.arrival_steps,
+                self.slot_theta, self.slot_active, self.slot_steps, self.spawned, 0,
+                p.arrivals_at_once,
+            )
         self.started = True
-
-    def _spawn(self, idx: np.ndarray, eng: np.ndarray) -> None:
-        """Place attacker ``eng[i]`` of each game ``idx[i]`` on the outer arc."""
-        n = self.params.num_attackers
-        # (flat indices and put_rows: the fast kinds of fancy indexing)
-        flat = idx * n + eng
-        self.theta_a0[idx] = self.arrivals.reshape(-1).take(flat)
-        put_rows(self.pos[1], idx, self._entry_points.reshape(-1, 2).take(flat, 0))
-        self.t_steps[idx] = 0
-        self._remaining[idx] = (n - eng) / n
 
     # ------------------------------------------------------------------- step
     def step(self, u_d: np.ndarray, u_a: np.ndarray) -> StepResult:
         """Advance every unfinished game by one step of ``dt`` (the compiled
         :func:`cone_env.kernel.step_games`).
 
-        ``u_d``, ``u_a``: ``(B, 2)`` velocity commands as fractions of each player's
-        maximum speed; rows of norm > 1 act as their unit direction; NaN, inf, another
-        shape or anything but real numbers raise ``ValueError`` and nothing moves.
-        Finished games do not move and report no event.
+        ``u_d``: ``(B, 2)``, ``u_a``: ``(m B, 2)`` (slot-major) velocity commands as
+        fractions of each player's maximum speed; rows of norm > 1 act as their unit
+        direction; NaN, inf, another shape or anything but real numbers raise
+        ``ValueError`` and nothing moves. Finished games do not move and report no
+        event; an empty slot's command is ignored.
         """
         if not self.started:
             raise RuntimeError("BatchGame.step() called before reset()")
-        b, u = self.batch_size, self._u
-        for k, (a, who) in enumerate(((u_d, "defender"), (u_a, "attacker"))):
-            if type(a) is np.ndarray and a.shape == (b, 2) and a.dtype.kind == "f":
-                u[k] = a  # (finiteness is checked by the kernel, before any move)
+        b, m, u = self.batch_size, self.max_active, self._u
+        for k, (a, who, rows) in enumerate(((u_d, "defender", b), (u_a, "attacker", m * b))):
+            if type(a) is np.ndarray and a.shape == (rows, 2) and a.dtype.kind == "f":
+                # (finiteness is checked by the kernel, before any move)
+                u[k : k + m if k else 1] = a.reshape(-1, b, 2)
             else:
-                u[k] = as_real_actions(a, (b, 2), f"{who} action")
+                u[k : k + m if k else 1] = as_real_actions(
+                    a, (rows, 2), f"{who} action"
+                ).reshape(-1, b, 2)
         ended = step_games(
-            self.pos, u, self._entry_points, self.arrivals, self.theta_a0, self.engagement,
-            self.t_steps, self.steps, self.counts, self.done, self._remaining,
-            self._event, self._event_point, self._terminated, self._const,
+            self.pos, u, self._entry_points, self.arrivals, self.arrival_steps,
+            self.slot_theta, self.slot_active, self.slot_steps, self.spawned, self.engagement,
+            self.steps, self.counts, self.done, self._remaining, self._event,
+            self._event_point, self._terminated, self._const,
         )
         if ended < 0:  # a non-finite command: the check names the player and the row
             as_real_actions(u_d, (b, 2), "defender action")
-            as_real_actions(u_a, (b, 2), "attacker action")
+            as_real_actions(u_a, (m * b, 2), "attacker action")
         if ended <= 0:
             return self._nothing
+        if m == 1:
+            return StepResult(
+                event=self._event[0].copy(),
+                event_point=self._event_point[0].copy(),
+                reward=(self._event[0] == Event.CAPTURE).astype(np.float64),
+                terminated=self._terminated.copy(),
+                n_ended=ended,
+            )
+        # several slots: the first slot's event that ended stands for the game's
+        first = np.argmax(self._event != 0, axis=0)
+        cols = np.arange(b)
         return StepResult(
-            event=self._event.copy(),
-            event_point=self._event_point.copy(),
-            reward=(self._event == Event.CAPTURE).astype(np.float64),
+            event=self._event[first, cols],
+            event_point=self._event_point[first, cols],
+            reward=np.count_nonzero(self._event == Event.CAPTURE, axis=0).astype(np.float64),
             terminated=self._terminated.copy(),
             n_ended=ended,
+            slot_event=self._event.reshape(-1).copy(),
+            slot_point=self._event_point.reshape(-1, 2).copy(),
         )
 
     # ----------------------------------------------------------- observations
     def sensed(self) -> np.ndarray:
-        """Whether each active attacker senses the defender (``|x_D - x_A| <= rho_a``)."""
-        d = self.pos[0] - self.pos[1]
-        return (dot2(d, d) <= self._rho_a2) & ~self.done
+        """Whether each active attacker senses the defender (``|x_D - x_A| <= rho_a``),
+        per attacker row (``(m B,)``, slot-major)."""
+        d = self.pos[:1] - self.pos[1:]
+        return ((d[..., 0] ** 2 + d[..., 1] ** 2 <= self._rho_a2) & self.slot_active).reshape(-1)
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(B, 7)`` float32 observations of the defender and of the attacker
-        (tables: ``DEFENDER_OBS_FIELDS``, ``ATTACKER_OBS_FIELDS``).
+        """``(B, 3 + 4 m)`` float32 observations of the defender and ``(m B, 7)`` (``8``
+        when m > 1) of the attacker rows, slot-major (tables: ``DEFENDER_OBS_FIELDS``,
+        ``ATTACKER_OBS_FIELDS``; with one slot both are the paper game's 7-vectors).
 
-        The attacker's defender entries are exactly zero unless the defender is
-        sensed, so nothing about an unsensed defender reaches the attacker. Values
-        lie in the spaces' bounds by construction (positions stay in ``R_E``).
+        What a player does not sense is exactly zero: the defender's position for an
+        attacker beyond ``rho_a``, an attacker (position, flag, time) for the defender
+        beyond ``rho_d``. Values lie in the spaces' bounds by construction (positions
+        stay in ``R_E``).
         """
-        out = np.empty((2, self.batch_size, OBS_DIM), dtype=np.float32)
-        observe_games(self.pos, self.done, self.t_steps, self._remaining, self._rho_a2,
-                      self._obs_scale, self._t_scale, out)
-        return out[0], out[1]
+        b, m = self.batch_size, self.max_active
+        out_d = np.empty((b, self.defender_obs_dim), dtype=np.float32)
+        out_a = np.empty((m, b, self.attacker_obs_dim), dtype=np.float32)
+        observe_games(self.pos, self.slot_active, self.slot_steps, self._remaining,
+                      self._rho_a2, self._rho_d2, self._obs_scale, self._t_scale, out_d, out_a)
+        return out_d, out_a.reshape(m * b, -1)
 
     def observe_defender(self) -> np.ndarray:
-        """``(B, 7)`` float32 defender observations (see :meth:`observe`)."""
+        """The defender's observations (see :meth:`observe`)."""
         return self.observe()[0]
 
     def observe_attacker(self) -> np.ndarray:
-        """``(B, 7)`` float32 attacker observations (see :meth:`observe`)."""
+        """The attacker rows' observations (see :meth:`observe`)."""
         return self.observe()[1]
 
     def state(self) -> np.ndarray:
-        """``(B, 8)`` float32 global state: both positions / R_out, attacker active,
-        sensed, time fraction, remaining fraction."""
-        out = np.empty((self.batch_size, 8))
+        """``(B, 3 + 5 m)`` float32 global state: the defender's position / R_out, per
+        slot its attacker's position / R_out, active, sensed, time fraction, then the
+        remaining fraction (with one slot: the paper game's 8-vector)."""
+        b, m = self.batch_size, self.max_active
+        out = np.empty((b, 3 + 5 * m))
         out[:, 0:2] = self.pos[0] * self._obs_scale
-        out[:, 2:4] = np.where(self.done[:, None], 0.0, self.pos[1] * self._obs_scale)
-        out[:, 4] = ~self.done
-        out[:, 5] = self.sensed()
-        out[:, 6] = self.t_steps * self._t_scale
-        out[:, 7] = self._remaining
+        sensed = self.sensed().reshape(m, b)
+        for q in range(m):
+            j = 2 + 5 * q
+            on = self.slot_active[q]
+            out[:, j : j + 2] = np.where(on[:, None], self.pos[1 + q] * self._obs_scale, 0.0)
+            out[:, j + 2] = on
+            out[:, j + 3] = sensed[q]
+            out[:, j + 4] = self.slot_steps[q] * self._t_scale
+        out[:, -1] = self._remaining
         return out.astype(np.float32)
 
     def count_columns(self) -> dict[str, np.ndarray]:

@@ -263,10 +263,12 @@ class _Played:
 
 
 def _play(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], bar: Any) -> _Played:
-    """Reset the policies for ``seeds`` and play those trials to the end, all together."""
-    t_n = len(seeds)
+    """Reset the policies for ``seeds`` and play those trials to the end, all together.
+    With several attacker slots the attacker policy plays every slot's row (slot-major)
+    and each trial's outcomes are recorded in the order its engagements end."""
+    t_n, m = len(seeds), params.max_active
     pol_d.reset(t_n, policy_seeds(seeds, "defender"))
-    pol_a.reset(t_n, policy_seeds(seeds, "attacker"))
+    pol_a.reset(m * t_n, policy_seeds(seeds, "attacker", m))
     game = BatchGame(params, t_n)
     game.reset(seeds)
     n = params.num_attackers
@@ -276,12 +278,23 @@ def _play(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], ba
     while np.count_nonzero(game.done) < game.done.size:
         obs_d, obs_a = game.observe()
         res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
-        if res.n_ended:
+        if not res.n_ended:
+            continue
+        if m == 1:
             r = rows[res.event > 0]
             k = game.engagement[r] - 1
             outcomes[r, k] = res.event[r]
             points[r, k] = res.event_point[r]
-            bar.update(len(r))
+        else:  # the engagements that ended, slot by slot, after those already recorded
+            ev = res.slot_event.reshape(m, t_n)
+            pt = res.slot_point.reshape(m, t_n, 2)
+            k = game.engagement - np.count_nonzero(ev, axis=0)
+            for q in range(m):
+                r = rows[ev[q] > 0]
+                outcomes[r, k[r]] = ev[q, r]
+                points[r, k[r]] = pt[q, r]
+                k[r] += 1
+        bar.update(res.n_ended)
     logs = {
         role: pol.engagement_log()
         for role, pol in (("defender", pol_d), ("attacker", pol_a))

@@ -683,7 +683,7 @@ def report_markdown(summary: dict[str, Any]) -> str:
         f"angles); total wall time {s['wall_s']:.1f} s, full-dynamics runs on "
         f"{s['full_dynamics'].get('workers', 1)} process(es) each.  "
     )
-    p = GameParams(**s["params"])
+    p = GameParams.from_dict(s["params"])
     w(f"Base parameters: {p.short()}, dt={p.dt:g}, capture_radius={p.capture_radius:g}.")
     if s["trials"] != 100 or s["attackers"] != 200:
         w(

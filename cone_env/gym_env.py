@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, as_real_actions, obs_bounds
+from cone_env.core import BatchGame, Event, StepResult, as_real_actions, obs_bounds
 from cone_env.geometry import dot2
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, policy_seeds, radial_until_sensed
@@ -79,10 +79,11 @@ length of an analytic-opponent episode of :data:`VIEW_ATTACKERS` attackers (abou
 240 steps each), so the limit only ends episodes a policy stalls."""
 
 
-def role_spaces() -> tuple[spaces.Box, spaces.Box]:
-    """The observation and action spaces of one role (the same for both roles)."""
-    low, high = obs_bounds()
-    return spaces.Box(low, high, (OBS_DIM,), np.float32), spaces.Box(-1.0, 1.0, (2,), np.float32)
+def role_spaces(role: str = "defender", max_active: int = 1) -> tuple[spaces.Box, spaces.Box]:
+    """The observation and action spaces of one role (in the paper's game, the same for
+    both roles: 7 observations)."""
+    low, high = obs_bounds(role, max_active)
+    return spaces.Box(low, high, dtype=np.float32), spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
 def check_seed(seed: Any) -> int | None:
@@ -180,12 +181,26 @@ class RoleGame:
         self.distance_shaping = float(distance_shaping)
         self.path_shaping = float(path_shaping)
         self.shaping_gamma = float(shaping_gamma)
+        m = params.max_active
+        if m > 1 and role != "defender":
+            raise ValueError(
+                f"role='attacker' with max_active={m}: a single-agent view has one learner, "
+                "and several attacker slots are several agents; use the PettingZoo env "
+                "(cone_env.parallel_env) or learn the defender"
+            )
+        if m > 1 and (distance_shaping or path_shaping):
+            raise ValueError(
+                f"distance_shaping and path_shaping follow one attacker: not with "
+                f"max_active={m}"
+            )
         self.role = role
         self.other = ROLES[1 - ROLES.index(role)]
         self.params = params
         self.game = BatchGame(params, batch_size)
         self.opponent = make_policy(opponent, self.other, params, trusted=trusted)
-        self.opponent.reset(batch_size)
+        # (the opponent of a defender learner plays every attacker slot: slot-major rows)
+        self._opp_rows = batch_size * (m if role == "defender" else 1)
+        self.opponent.reset(self._opp_rows)
         self.max_episode_steps = max_episode_steps
         self._np_randoms: list[np.random.Generator | None] = [None] * batch_size
         self._sign = 1.0 if role == "defender" else -1.0
@@ -214,8 +229,15 @@ class RoleGame:
         """Reset the games in ``mask`` (all by default); returns all learner observations."""
         self.game.reset(list(seeds), mask)
         rows = np.arange(self.batch_size) if mask is None else np.flatnonzero(mask)
-        opp_seeds = [None if s is None else policy_seeds([int(s)], self.other)[0] for s in seeds]
-        self.opponent.reset_rows(rows, opp_seeds)
+        m = self._opp_rows // self.batch_size
+        opp_seeds = [
+            None if s is None else policy_seeds([int(s)], self.other, m)[q]
+            for q in range(m)
+            for s in seeds
+        ]
+        self.opponent.reset_rows(
+            np.concatenate([rows + q * self.batch_size for q in range(m)]), opp_seeds
+        )
         return self.observe()
 
     def observe(self) -> np.ndarray:
@@ -288,7 +310,9 @@ class SingleAgentEnv(gym.Env):
         self.core = make_role_game(self.role, opponent, params, 1, dict(kwargs))
         self.params = self.core.params
         self.opponent_spec = opponent if isinstance(opponent, str) else opponent.name
-        self.observation_space, self.action_space = role_spaces()
+        self.observation_space, self.action_space = role_spaces(
+            self.role, self.core.params.max_active
+        )
         self.render_mode = render_mode
         self._renderer: Any = None
         if render_mode is not None:

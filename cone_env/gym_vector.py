@@ -57,7 +57,9 @@ class RoleVectorEnv(VectorEnv):
         self.params = self.core.params
         self.role = role
         self.num_envs = int(num_envs)
-        self.single_observation_space, self.single_action_space = role_spaces()
+        self.single_observation_space, self.single_action_space = role_spaces(
+            role, self.params.max_active
+        )
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._started = False

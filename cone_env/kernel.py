@@ -25,7 +25,7 @@ from numba import njit
 
 from cone_env.geometry import INF, clamp, crossing, slide
 
-__all__ = ["UNIT2", "observe_games", "scale_to_unit", "step_games"]
+__all__ = ["UNIT2", "admit", "observe_games", "scale_to_unit", "step_games"]
 
 UNIT2 = 1.0 + 1e-12
 """Commands of squared norm up to this act as given; above, as their unit direction."""
@@ -51,14 +51,62 @@ def scale_to_unit(ux: float, uy: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def admit(
+    i: int,
+    pos: np.ndarray,
+    entry: np.ndarray,
+    arrivals: np.ndarray,
+    due: np.ndarray,
+    s_theta: np.ndarray,
+    s_active: np.ndarray,
+    s_t: np.ndarray,
+    spawned: np.ndarray,
+    step: int,
+    wave: int,
+) -> None:
+    """The arrivals of game ``i`` at the end of episode step ``step``, into its free slots
+    in order: ``"sequential"`` (``due[i, 0] < 0``), a wave of ``wave`` attackers when the
+    field is empty; otherwise every attacker whose arrival step ``due[i, j]`` has come.
+    An attacker that finds no free slot stays due and enters when one frees."""
+    n = arrivals.shape[1]
+    m = s_active.shape[0]
+    j = spawned[i]
+    if j >= n:
+        return
+    if due[i, 0] < 0:
+        for q in range(m):
+            if s_active[q, i]:
+                return
+        last = min(j + wave, n)
+    else:
+        last = j
+        while last < n and due[i, last] <= step:
+            last += 1
+    for q in range(m):
+        if j >= last:
+            break
+        if s_active[q, i]:
+            continue
+        s_active[q, i] = True
+        s_theta[q, i] = arrivals[i, j]
+        s_t[q, i] = 0
+        pos[1 + q, i, 0], pos[1 + q, i, 1] = entry[i, j, 0], entry[i, j, 1]
+        j += 1
+    spawned[i] = j
+
+
+@njit(cache=True)
 def step_games(
     pos: np.ndarray,
     u: np.ndarray,
     entry: np.ndarray,
     arrivals: np.ndarray,
-    theta_a0: np.ndarray,
+    due: np.ndarray,
+    s_theta: np.ndarray,
+    s_active: np.ndarray,
+    s_t: np.ndarray,
+    spawned: np.ndarray,
     engagement: np.ndarray,
-    t_steps: np.ndarray,
     steps: np.ndarray,
     counts: np.ndarray,
     done: np.ndarray,
@@ -66,79 +114,89 @@ def step_games(
     event: np.ndarray,
     event_point: np.ndarray,
     terminated: np.ndarray,
-    const: tuple[float, float, float, float, float, int, float, float, float, float, bool],
+    const: tuple[float, float, float, float, float, int, float, float, float, float, bool, int],
 ) -> int:
     """One step of every game, in place; returns how many engagements ended, or
     ``-1 - i`` if game ``i`` has a non-finite command (then nothing moved).
 
-    ``pos`` (2, B, 2) positions (defender, attacker); ``u`` (2, B, 2) commands;
-    ``entry`` (B, n, 2) and ``arrivals`` (B, n) each episode's entry points and
-    angles; ``event``, ``event_point``, ``terminated`` are written for every game.
-    ``const``: dt, nu dt, cos phi, sin phi, the apex radius, the steps of a timeout,
-    R_out, and the squared radii of the capture, breach and evasion tests, and
-    whether the cone is convex."""
-    dt, nu_dt, c, s, apex, max_steps, r_out, rc2, r02, re2, convex = const
+    ``pos`` (1 + m, B, 2) positions (the defender, then the m attacker slots); ``u``
+    the commands, alike; ``entry`` (B, n, 2), ``arrivals`` (B, n) and ``due`` (B, n)
+    each episode's entry points, angles and arrival steps (see :func:`admit`); slot
+    arrays ``s_*`` are (m, B); ``event`` (m, B), ``event_point`` (m, B, 2) and
+    ``terminated`` (B,) are written for every game. ``const``: dt, nu dt, cos phi,
+    sin phi, the apex radius, the steps of a timeout, R_out, the squared radii of the
+    capture, breach and evasion tests, whether the cone is convex, and the attackers
+    per wave."""
+    dt, nu_dt, c, s, apex, max_steps, r_out, rc2, r02, re2, convex, wave = const
     b = pos.shape[1]
+    m = s_active.shape[0]
     n = entry.shape[1]
     for i in range(b):  # commands are checked before any game moves
-        for k in range(2):
+        for k in range(1 + m):
             if not (math.isfinite(u[k, i, 0]) and math.isfinite(u[k, i, 1])):
                 return -1 - i
     ended = 0
     for i in range(b):
-        event[i] = 0
-        event_point[i, 0] = 0.0
-        event_point[i, 1] = 0.0
+        for q in range(m):
+            event[q, i] = 0
+            event_point[q, i, 0] = 0.0
+            event_point[q, i, 1] = 0.0
         terminated[i] = False
         if done[i]:  # a finished game does not move and counts no steps
             continue
         # 1. commands, each player's move slid along the walls
-        xd0, yd0, xa0, ya0 = pos[0, i, 0], pos[0, i, 1], pos[1, i, 0], pos[1, i, 1]
+        xd0, yd0 = pos[0, i, 0], pos[0, i, 1]
         ux, uy = scale_to_unit(u[0, i, 0], u[0, i, 1])
         xd1, yd1 = slide(xd0, yd0, xd0 + ux * dt, yd0 + uy * dt, c, s, apex, convex)
-        ux, uy = scale_to_unit(u[1, i, 0], u[1, i, 1])
-        xa1, ya1 = slide(xa0, ya0, xa0 + ux * nu_dt, ya0 + uy * nu_dt, c, s, apex, convex)
         # 2. the defender also slides along the outer arc
         xd1, yd1 = clamp(xd1, yd1, r_out)
-        # 3. swept events: capture (the relative position enters the capture disc),
-        # breach (the attacker enters the target), evasion (it leaves the outer disc)
-        lam_c = crossing(xa0 - xd0, ya0 - yd0, xa1 - xd1, ya1 - yd1, rc2, 1.0)
-        lam_b = crossing(xa0, ya0, xa1, ya1, r02, 1.0)
-        lam_e = crossing(xa0, ya0, xa1, ya1, re2, -1.0)
-        lam = min(lam_b, lam_e)
-        lam1 = min(lam, 1.0)
-        pos[0, i, 0], pos[0, i, 1], pos[1, i, 0], pos[1, i, 1] = xd1, yd1, xa1, ya1
+        pos[0, i, 0], pos[0, i, 1] = xd1, yd1
         steps[i] += 1
-        t_steps[i] += 1
-        # 4. the earliest event wins, a tie goes to capture; else the timeout
-        ev = 0
-        if lam_c <= lam1:
-            ev = _CAPTURE
-            lam1 = lam_c
-        elif lam <= 1.0:
-            ev = _BREACH if lam_b <= lam_e else _EVASION
-        elif t_steps[i] >= max_steps:
-            ev = _TIMEOUT
-        if ev == 0:
-            continue
-        ended += 1
-        event[i] = ev
-        px = xa0 + lam1 * (xa1 - xa0)
-        py = ya0 + lam1 * (ya1 - ya0)
-        event_point[i, 0], event_point[i, 1] = px, py
-        counts[i, ev] += 1
-        # 5. the next arrival, or the end of the episode
-        eng = engagement[i] + 1
-        engagement[i] = eng
-        t_steps[i] = 0
+        for q in range(m):
+            if not s_active[q, i]:
+                continue
+            xa0, ya0 = pos[1 + q, i, 0], pos[1 + q, i, 1]
+            ux, uy = scale_to_unit(u[1 + q, i, 0], u[1 + q, i, 1])
+            xa1, ya1 = slide(xa0, ya0, xa0 + ux * nu_dt, ya0 + uy * nu_dt, c, s, apex, convex)
+            # 3. swept events: capture (the relative position enters the capture disc),
+            # breach (the attacker enters the target), evasion (it leaves the outer disc)
+            lam_c = crossing(xa0 - xd0, ya0 - yd0, xa1 - xd1, ya1 - yd1, rc2, 1.0)
+            lam_b = crossing(xa0, ya0, xa1, ya1, r02, 1.0)
+            lam_e = crossing(xa0, ya0, xa1, ya1, re2, -1.0)
+            lam = min(lam_b, lam_e)
+            lam1 = min(lam, 1.0)
+            pos[1 + q, i, 0], pos[1 + q, i, 1] = xa1, ya1
+            s_t[q, i] += 1
+            # 4. the earliest event wins, a tie goes to capture; else the timeout
+            ev = 0
+            if lam_c <= lam1:
+                ev = _CAPTURE
+                lam1 = lam_c
+            elif lam <= 1.0:
+                ev = _BREACH if lam_b <= lam_e else _EVASION
+            elif s_t[q, i] >= max_steps:
+                ev = _TIMEOUT
+            if ev == 0:
+                continue
+            ended += 1
+            event[q, i] = ev
+            px = xa0 + lam1 * (xa1 - xa0)
+            py = ya0 + lam1 * (ya1 - ya0)
+            event_point[q, i, 0], event_point[q, i, 1] = px, py
+            counts[i, ev] += 1
+            engagement[i] += 1
+            # the attacker stays where its engagement ended until the slot is taken
+            pos[1 + q, i, 0], pos[1 + q, i, 1] = px, py
+            s_active[q, i] = False
+            s_t[q, i] = 0
+        # 5. the next arrivals, or the end of the episode
+        eng = engagement[i]
         if eng >= n:
             terminated[i] = True
             done[i] = True
-            pos[1, i, 0], pos[1, i, 1] = px, py  # the last attacker stays where it ended
             remaining[i] = 0.0
         else:
-            theta_a0[i] = arrivals[i, eng]
-            pos[1, i, 0], pos[1, i, 1] = entry[i, eng, 0], entry[i, eng, 1]
+            admit(i, pos, entry, arrivals, due, s_theta, s_active, s_t, spawned, steps[i], wave)
             remaining[i] = (n - eng) / n
     return ended
 
@@ -146,32 +204,45 @@ def step_games(
 @njit(cache=True)
 def observe_games(
     pos: np.ndarray,
-    done: np.ndarray,
-    t_steps: np.ndarray,
+    s_active: np.ndarray,
+    s_t: np.ndarray,
     remaining: np.ndarray,
     rho_a2: float,
+    rho_d2: float,
     obs_scale: float,
     t_scale: float,
-    out: np.ndarray,
+    out_d: np.ndarray,
+    out_a: np.ndarray,
 ) -> None:
-    """Both players' observations of every game into ``out`` (2, B, 7) float32 (the
-    tables of :mod:`cone_env.core`): each entry computed in float64 and rounded once.
-    The attacker's defender entries are exactly +0.0 unless it senses the defender,
-    so nothing (not even a sign) of an unsensed defender reaches it."""
+    """Every player's observation of every game (the tables of :mod:`cone_env.core`),
+    each entry computed in float64 and rounded once to float32: the defender's into
+    ``out_d`` (B, 3 + 4 m), the attacker slots' into ``out_a`` (m, B, 7, or 8 with the
+    slot's active flag when m > 1). What a player does not sense is exactly +0.0, so
+    nothing of it (not even a sign) reaches the player: the defender for an attacker
+    beyond ``rho_a``, an attacker for the defender beyond ``rho_d``."""
+    m = s_active.shape[0]
+    flag = out_a.shape[2] > 7
     for i in range(pos.shape[1]):
-        active = not done[i]
-        dx = pos[0, i, 0] - pos[1, i, 0]
-        dy = pos[0, i, 1] - pos[1, i, 1]
-        seen = active and dx * dx + dy * dy <= rho_a2
         xd, yd = pos[0, i, 0] * obs_scale, pos[0, i, 1] * obs_scale
-        xa, ya = pos[1, i, 0] * obs_scale, pos[1, i, 1] * obs_scale
-        t = t_steps[i] * t_scale
-        out[0, i, 0], out[0, i, 1] = xd, yd
-        out[0, i, 2], out[0, i, 3] = (xa, ya) if active else (0.0, 0.0)
-        out[0, i, 4] = 1.0 if active else 0.0
-        out[1, i, 0], out[1, i, 1] = xa, ya
-        out[1, i, 2], out[1, i, 3] = (xd, yd) if seen else (0.0, 0.0)
-        out[1, i, 4] = 1.0 if seen else 0.0
-        for k in range(2):
-            out[k, i, 5] = t
-            out[k, i, 6] = remaining[i]
+        out_d[i, 0], out_d[i, 1] = xd, yd
+        out_d[i, 2 + 4 * m] = remaining[i]
+        for q in range(m):
+            active = s_active[q, i]
+            dx = pos[0, i, 0] - pos[1 + q, i, 0]
+            dy = pos[0, i, 1] - pos[1 + q, i, 1]
+            d2 = dx * dx + dy * dy
+            xa, ya = pos[1 + q, i, 0] * obs_scale, pos[1 + q, i, 1] * obs_scale
+            t = s_t[q, i] * t_scale
+            seen = active and d2 <= rho_d2  # the defender sees this attacker
+            j = 2 + 4 * q
+            out_d[i, j], out_d[i, j + 1] = (xa, ya) if seen else (0.0, 0.0)
+            out_d[i, j + 2] = 1.0 if seen else 0.0
+            out_d[i, j + 3] = t if seen else 0.0
+            sensed = active and d2 <= rho_a2  # this attacker senses the defender
+            out_a[q, i, 0], out_a[q, i, 1] = xa, ya
+            out_a[q, i, 2], out_a[q, i, 3] = (xd, yd) if sensed else (0.0, 0.0)
+            out_a[q, i, 4] = 1.0 if sensed else 0.0
+            out_a[q, i, 5] = t
+            out_a[q, i, 6] = remaining[i]
+            if flag:
+                out_a[q, i, 7] = 1.0 if active else 0.0

@@ -15,6 +15,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 __all__ = [
+    "ARRIVAL_TIMES",
+    "ENTRY_ANGLES",
+    "MAX_ACTIVE",
     "MAX_ATTACKERS",
     "MAX_ENGAGEMENT_STEPS",
     "MIN_CAPTURE_RADIUS_REL",
@@ -23,7 +26,15 @@ __all__ = [
     "GameParams",
 ]
 
-ARRIVAL_DISTRIBUTIONS = ("uniform",)
+ENTRY_ANGLES = ("uniform", "vonmises", "histogram")
+ARRIVAL_TIMES = ("sequential", "periodic", "poisson")
+
+MAX_ACTIVE = 16
+"""Upper limit of ``max_active``, the attackers on the field at once (observations grow
+by four entries per slot)."""
+
+MAX_HISTOGRAM_BINS = 4096
+"""Most bins of ``entry_weights``."""
 
 MAX_ATTACKERS = 2**24
 """Upper limit of ``num_attackers``. Observations carry "attackers remaining" as a float32
@@ -67,6 +78,21 @@ class Assumptions(NamedTuple):
         return self.assumption1 and self.assumption2
 
 
+_NOT_REAL = (
+    "num_attackers", "entry_angle", "entry_weights", "arrival_times", "arrivals_at_once",
+    "max_active", "rho_d",
+)
+"""Fields that are not finite real numbers (checked on their own)."""
+
+
+def _check_int(name: str, value: Any, low: int, high: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not low <= value <= high:
+        raise ValueError(f"{name} must lie in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
 def _check_real(name: str, value: Any) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a real number, got {value!r}")
@@ -97,6 +123,12 @@ class GameParams:
       sooner; the limit only stops stalling policies (e.g. an attacker that waits
       at the boundary against a defender that waits at the centre).
     * ``num_attackers = 200``: the paper's sequence length.
+
+    The game options of the paper's future work (docs/variants.md) default to the
+    paper's game: entry angles uniform on ``[-phi, phi]`` (``entry_angle``), one
+    attacker at a time, the next on the arc when an engagement ends
+    (``arrival_times="sequential"``, ``arrivals_at_once=1``, ``max_active=1``), and a
+    defender that sees every active attacker (``rho_d=inf``).
     """
 
     r0: float = 6.0
@@ -119,12 +151,38 @@ class GameParams:
     """Engagements per episode, at most :data:`MAX_ATTACKERS` (2**24)."""
     max_engagement_time: float = 50.0
     """An engagement that lasts this long ends in a timeout."""
-    arrival: str = "uniform"
-    """Distribution of the attackers' entry angles on the outer arc."""
+    entry_angle: str = "uniform"
+    """Distribution of the attackers' entry angles on the outer arc: ``"uniform"`` on
+    ``[-phi, phi]``; ``"vonmises"`` (``entry_mean``, ``entry_concentration``) truncated
+    to ``[-phi, phi]``; ``"histogram"`` (``entry_weights`` over equal bins of
+    ``[-phi, phi]``, uniform within a bin)."""
+    entry_mean: float = 0.0
+    """Mean entry angle of ``"vonmises"``, in ``[-phi, phi]``."""
+    entry_concentration: float = 1.0
+    """Concentration ``kappa >= 0`` of ``"vonmises"`` (0: uniform)."""
+    entry_weights: tuple[float, ...] = ()
+    """Weights (>= 0, not all 0) of the ``"histogram"`` bins, from ``-phi`` to ``phi``;
+    only with ``entry_angle="histogram"``."""
+    arrival_times: str = "sequential"
+    """When attackers arrive: ``"sequential"`` (the paper: the next wave when the field
+    is empty), ``"periodic"`` (a wave every ``period``, whatever is on the field),
+    ``"poisson"`` (waves at rate ``arrival_rate``). The first wave arrives at t = 0; an
+    attacker due while every slot is taken waits until one is free."""
+    period: float = 10.0
+    """Time between waves of ``"periodic"``."""
+    arrival_rate: float = 0.1
+    """Waves per unit time of ``"poisson"``."""
+    arrivals_at_once: int = 1
+    """Attackers per wave, at most ``max_active``."""
+    max_active: int = 1
+    """Attackers on the field at once (slots), at most :data:`MAX_ACTIVE`."""
+    rho_d: float = math.inf
+    """The defender's sensing radius: it observes an attacker only within it (``inf``:
+    every active attacker, the paper's game)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name in ("num_attackers", "arrival"):
+            if f.name in _NOT_REAL:
                 continue
             object.__setattr__(self, f.name, _check_real(f.name, getattr(self, f.name)))
         for name in ("r0", "rho_a", "rho_t", "dt", "capture_radius", "max_engagement_time"):
@@ -160,10 +218,7 @@ class GameParams:
                 "which policies read the engagement index, exact only up to 2**24"
             )
         object.__setattr__(self, "num_attackers", int(n))
-        if self.arrival not in ARRIVAL_DISTRIBUTIONS:
-            raise ValueError(
-                f"arrival must be one of {ARRIVAL_DISTRIBUTIONS}, got {self.arrival!r}"
-            )
+        self._check_options()
         if self.max_engagement_time < self.dt:
             raise ValueError(
                 f"max_engagement_time must be >= dt ({self.dt!r}), got {self.max_engagement_time!r}"
@@ -175,6 +230,64 @@ class GameParams:
                 f"{per:.3g} steps per engagement, more than {MAX_ENGAGEMENT_STEPS:.0e}; use a "
                 "larger dt or a smaller max_engagement_time"
             )
+
+    def _check_options(self) -> None:
+        """The game options (docs/variants.md)."""
+        for name, value, choices in (
+            ("entry_angle", self.entry_angle, ENTRY_ANGLES),
+            ("arrival_times", self.arrival_times, ARRIVAL_TIMES),
+        ):
+            if not isinstance(value, str) or value not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+        if abs(self.entry_mean) > self.phi:
+            raise ValueError(
+                f"entry_mean must lie in [-phi, phi] = [{-self.phi:.6g}, {self.phi:.6g}], "
+                f"got {self.entry_mean!r}"
+            )
+        if self.entry_concentration < 0:
+            raise ValueError(f"entry_concentration must be >= 0, got {self.entry_concentration!r}")
+        for name in ("period", "arrival_rate"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        w = self.entry_weights
+        if isinstance(w, (str, bytes)) or not hasattr(w, "__len__"):
+            raise ValueError(f"entry_weights must be a sequence of numbers, got {w!r}")
+        weights = tuple(_check_real("entry_weights", x) for x in w)
+        if self.entry_angle == "histogram":
+            if not 1 <= len(weights) <= MAX_HISTOGRAM_BINS:
+                raise ValueError(
+                    f"entry_weights must have 1 to {MAX_HISTOGRAM_BINS} bins with "
+                    f"entry_angle='histogram', got {w!r}"
+                )
+            if min(weights) < 0 or sum(weights) <= 0:
+                raise ValueError(f"entry_weights must be >= 0 and not all 0, got {w!r}")
+        elif weights:
+            # weights that would be silently ignored are a mistake
+            raise ValueError(
+                f"entry_weights is only for entry_angle='histogram', got entry_weights={w!r} "
+                f"with entry_angle={self.entry_angle!r}"
+            )
+        object.__setattr__(self, "entry_weights", weights)
+        m = _check_int("max_active", self.max_active, 1, MAX_ACTIVE)
+        object.__setattr__(self, "max_active", m)
+        k = _check_int("arrivals_at_once", self.arrivals_at_once, 1, m)
+        object.__setattr__(self, "arrivals_at_once", k)
+        rd = self.rho_d
+        if isinstance(rd, (bool, np.bool_)) or not isinstance(rd, numbers.Real) or not rd > 0:
+            raise ValueError(f"rho_d must be a real number > 0 (inf: unlimited), got {rd!r}")
+        object.__setattr__(self, "rho_d", float(rd))
+
+    @property
+    def is_paper_game(self) -> bool:
+        """The game options are the paper's (sequential single arrivals, uniform entry
+        angles, a defender that sees every attacker)."""
+        return (
+            self.entry_angle == "uniform"
+            and self.arrival_times == "sequential"
+            and self.arrivals_at_once == 1
+            and self.max_active == 1
+            and self.rho_d == math.inf
+        )
 
     # -- derived quantities (eq. alpha_beta_gamma, critical_times, critical_times_guard)
     @property
@@ -281,10 +394,21 @@ class GameParams:
         return base.replace(**overrides) if overrides else base
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields as JSON-ready values (an unlimited ``rho_d`` as None: JSON has no inf)."""
+        d = asdict(self)
+        d["entry_weights"] = list(self.entry_weights)
+        if math.isinf(self.rho_d):
+            d["rho_d"] = None
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> GameParams:
+        if "arrival" in d:  # (the entry-angle field's name up to 0.x: results files)
+            d = {("entry_angle" if k == "arrival" else k): v for k, v in d.items()}
+        if isinstance(d.get("entry_weights"), list):  # (JSON has no tuples)
+            d = {**d, "entry_weights": tuple(d["entry_weights"])}
+        if "rho_d" in d and d["rho_d"] is None:  # (unlimited, see to_dict)
+            d = {**d, "rho_d": math.inf}
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:

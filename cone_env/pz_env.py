@@ -14,12 +14,21 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import AgentSelector, wrappers
 
-from cone_env.core import OBS_DIM, BatchGame, Event, StepResult, as_real_actions, obs_bounds
+from cone_env.core import BatchGame, Event, StepResult, as_real_actions, obs_bounds
 from cone_env.params import GameParams
 
-__all__ = ["AGENTS", "ConeDefenseParallelEnv", "env", "parallel_env", "raw_env"]
+__all__ = ["AGENTS", "ConeDefenseParallelEnv", "agent_names", "env", "parallel_env", "raw_env"]
 
 AGENTS = ("defender", "attacker")
+"""The agents of the paper's game (one attacker slot)."""
+
+
+def agent_names(max_active: int = 1) -> tuple[str, ...]:
+    """``"defender"`` and the attacker slots: ``"attacker"`` with one slot, else
+    ``"attacker_0"`` ... ``"attacker_{m-1}"``."""
+    if max_active == 1:
+        return AGENTS
+    return ("defender", *(f"attacker_{q}" for q in range(max_active)))
 
 _DOC_TABLE = """
     Agents: ``"defender"`` and ``"attacker"`` (the attacker team; one member is on
@@ -56,6 +65,17 @@ _DOC_TABLE = """
     Arguments: ``params`` (a :class:`GameParams`) and/or any of its fields as
     keywords (e.g. ``phi=0.5, num_attackers=20``), ``max_cycles`` (None: no
     truncation), ``render_mode`` (``"human"`` or ``"rgb_array"``).
+
+    Game options (docs/variants.md): with ``max_active = m > 1`` the agents are
+    ``"defender"`` and the slots ``"attacker_0"`` ... ``"attacker_{m-1}"``, each
+    sensing the defender on its own (its observation: the table's 7 entries and an
+    eighth, 1 while the slot holds an attacker; an empty slot's action is ignored).
+    The defender's observation is its position, then per slot the attacker's position,
+    seen (1/0) and time in its engagement, then attackers remaining: ``3 + 4 m``
+    entries (with one slot, the table's 7). With ``rho_d`` it sees an attacker only
+    within ``rho_d``; an unseen one's entries are 0. A capture gives +1 to the
+    defender and -1 to the captured slot; each slot's ``infos`` ``event`` is its own
+    engagement's, the defender's that of the first slot whose engagement ended.
 """
 
 
@@ -88,15 +108,18 @@ class _ConeGame:
             raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
         self.max_cycles = max_cycles
         self.render_mode = render_mode
-        self.possible_agents = list(AGENTS)
-        low, high = obs_bounds()
+        m = self.params.max_active
+        self.possible_agents = list(agent_names(m))
+        self._attackers = self.possible_agents[1:]
         self.observation_spaces = {
-            a: spaces.Box(low, high, (OBS_DIM,), np.float32) for a in self.possible_agents
+            a: spaces.Box(*obs_bounds("defender" if a == "defender" else "attacker", m),
+                          dtype=np.float32)
+            for a in self.possible_agents
         }
         self.action_spaces = {
             a: spaces.Box(-1.0, 1.0, (2,), np.float32) for a in self.possible_agents
         }
-        self.state_space = spaces.Box(-1.0, 1.0, (8,), np.float32)
+        self.state_space = spaces.Box(-1.0, 1.0, (3 + 5 * m,), np.float32)
         self.game = BatchGame(self.params, 1)
         self._obs: dict[str, np.ndarray] = {}
         self._renderer: Any = None
@@ -131,18 +154,36 @@ class _ConeGame:
 
     def _refresh_obs(self) -> None:
         obs_d, obs_a = self.game.observe()
-        self._obs = {"defender": obs_d[0], "attacker": obs_a[0]}
+        self._obs = {"defender": obs_d[0], **dict(zip(self._attackers, obs_a, strict=True))}
 
     def _infos(self, result: StepResult | None) -> dict[str, dict[str, Any]]:
         event = Event.NONE if result is None else int(result.event[0])
         if event or result is None:  # counts change only with an event
             self._counts = self.game.running_counts(0)
         info = {"event": event, **self._counts}
-        return {"defender": info, "attacker": dict(info)}
+        if result is None or result.slot_event is None:
+            return {"defender": info, **{a: dict(info) for a in self._attackers}}
+        return {
+            "defender": info,
+            **{
+                a: {**info, "event": int(result.slot_event[q])}
+                for q, a in enumerate(self._attackers)
+            },
+        }
+
+    def _rewards(self, result: StepResult) -> dict[str, float]:
+        r = float(result.reward[0])
+        if len(self._attackers) == 1:
+            return {"defender": r, "attacker": 0.0 - r}
+        if result.slot_event is None:  # (no engagement ended)
+            return dict.fromkeys(self.possible_agents, 0.0)
+        caught = result.slot_event == Event.CAPTURE
+        return {"defender": r, **{a: -float(caught[q]) for q, a in enumerate(self._attackers)}}
 
     def _world_step(self, u_d: np.ndarray, u_a: np.ndarray) -> tuple[StepResult, bool, bool]:
-        """Advance the game; returns (result, terminated, truncated)."""
-        result = self.game.step(u_d.reshape(1, 2), u_a.reshape(1, 2))
+        """Advance the game (``u_a``: one row per attacker slot); returns (result,
+        terminated, truncated)."""
+        result = self.game.step(u_d.reshape(1, 2), u_a.reshape(-1, 2))
         self.cycles += 1
         self._refresh_obs()
         if self._renderer is not None:
@@ -210,7 +251,7 @@ class raw_env(_ConeGame, AECEnv):
         self._setup(params, max_cycles, render_mode, overrides)
         self.agents: list[str] = []
         self._selector = AgentSelector(self.possible_agents)
-        self._pending = np.zeros((2, 2))
+        self._pending = np.zeros((len(self.possible_agents), 2))
 
     def observe(self, agent: str) -> np.ndarray:
         return self._obs[agent].copy()
@@ -233,11 +274,10 @@ class raw_env(_ConeGame, AECEnv):
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
             return
-        self._pending[AGENTS.index(agent)] = self._action(action, agent, aec=True)
+        self._pending[self.possible_agents.index(agent)] = self._action(action, agent, aec=True)
         if self._selector.is_last():
-            result, term, trunc = self._world_step(self._pending[0], self._pending[1])
-            r = float(result.reward[0])
-            self.rewards = {"defender": r, "attacker": 0.0 - r}
+            result, term, trunc = self._world_step(self._pending[0], self._pending[1:])
+            self.rewards = self._rewards(result)
             self.terminations = dict.fromkeys(self.agents, term)
             self.truncations = dict.fromkeys(self.agents, trunc)
             self.infos = self._infos(result)
@@ -282,11 +322,10 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
         if missing:
             raise ValueError(f"actions missing for agents {missing}")
         u_d = self._action(actions["defender"], "defender")
-        u_a = self._action(actions["attacker"], "attacker")
+        u_a = np.stack([self._action(actions[a], a) for a in self._attackers])
         result, term, trunc = self._world_step(u_d, u_a)
-        r = float(result.reward[0])
         obs = {a: self._obs[a].copy() for a in self.agents}
-        rewards = {"defender": r, "attacker": 0.0 - r}
+        rewards = self._rewards(result)
         terms = dict.fromkeys(self.agents, term)
         truncs = dict.fromkeys(self.agents, trunc)
         infos = self._infos(result)

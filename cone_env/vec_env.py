@@ -76,7 +76,7 @@ class ConeVecEnv(VecEnv):
         # kwargs: RoleGame options (cone_env.gym_env.ROLE_OPTIONS) and GameParams fields
         self.core = make_role_game(role, opponent, params, num_envs, dict(kwargs))
         self.params = self.core.params
-        super().__init__(num_envs, *role_spaces())
+        super().__init__(num_envs, *role_spaces(role, self.params.max_active))
         self.role = role
         self._actions = np.zeros((num_envs, 2))
         # the envs that have been reset (by reset() or env_method("reset")): the batch

@@ -29,7 +29,7 @@ def test_defaults_are_the_papers_simulation_parameters() -> None:
     assert (p.r0, p.rho_a, p.rho_t, p.nu) == (6.0, 1.0, 8.0, 0.85)
     assert p.phi == pytest.approx(math.pi / 3)
     assert p.num_attackers == 200
-    assert p.arrival == "uniform"
+    assert p.entry_angle == "uniform" and p.is_paper_game
     assert p == PAPER_PARAMS
 
 
@@ -79,10 +79,10 @@ def test_bad_num_attackers_rejected(value: object) -> None:
 
 
 @pytest.mark.parametrize("value", ["gaussian", "", None, 0])
-def test_unknown_arrival_rejected(value: object) -> None:
+def test_unknown_entry_angle_rejected(value: object) -> None:
     with pytest.raises(ValueError) as exc:
-        GameParams(arrival=value)
-    _assert_names(exc, "arrival", value)
+        GameParams(entry_angle=value)
+    _assert_names(exc, "entry_angle", value)
 
 
 def test_engagement_time_shorter_than_a_step_rejected() -> None:
