@@ -153,7 +153,7 @@ def test_each_engagement_ends_on_its_own_with_its_reward() -> None:
         xa = obs["attacker_0"][0:2] * p.r_out
         act = {"defender": np.zeros(2), "attacker_0": -xa / np.linalg.norm(xa),
                "attacker_1": np.zeros(2)}
-        obs, rew, _term, _trunc, infos = env.step(act)
+        obs, _rew, _term, _trunc, infos = env.step(act)
         if infos["attacker_0"]["event"]:
             first_event = infos
             break
@@ -303,3 +303,25 @@ def test_evaluate_counts_every_engagement(name: str) -> None:
     assert sum(res.counts.values()) == 18
     again = evaluate("pure-pursuit", "analytic", p, trials=3, seed=0, workers=2)
     np.testing.assert_array_equal(res.outcomes, again.outcomes)
+
+
+def test_cli_flags_set_every_option(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from cone_env.cli import main
+
+    rc = main(["run", "--defender", "pure-pursuit", "--trials", "2", "--attackers", "4",
+               "--arrival-times", "poisson", "--arrival-rate", "0.5", "--max-active", "2",
+               "--arrivals-at-once", "2", "--rho-d", "11", "--entry-angle", "histogram",
+               "--entry-weights", "1,0,2", "--json", "-", "-q"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    p = GameParams.from_dict(json.loads(out)["params"])
+    assert p == GameParams(num_attackers=4, arrival_times="poisson", arrival_rate=0.5,
+                           max_active=2, arrivals_at_once=2, rho_d=11.0,
+                           entry_angle="histogram", entry_weights=(1.0, 0.0, 2.0))
+    rc = main(["run", "--trials", "2", "--attackers", "3", "--rho-d", "-1", "-q"])
+    assert rc == 2 and "rho-d" in capsys.readouterr().err
+    rc = main(["run", "--trials", "2", "--attackers", "3", "--max-active", "2",
+               "--arrivals-at-once", "3", "-q"])
+    assert rc == 2 and "arrivals_at_once" in capsys.readouterr().err

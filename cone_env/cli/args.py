@@ -116,8 +116,44 @@ GAME_FLAGS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def _weights(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be comma-separated numbers, e.g. 1,0,2, got {text!r}"
+        ) from None
+
+
+def _positive_or_inf(text: str) -> float:
+    v = float(text) if text.strip().lower() in ("inf", "infinity") else _finite(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 (or inf), got {text}")
+    return v
+
+
+OPTION_FLAGS: tuple[tuple[str, str, Callable[[str], Any], str], ...] = (
+    ("--entry-angle", "entry_angle", str, "entry-angle distribution: uniform, vonmises, histogram"),
+    ("--entry-mean-deg", "entry_mean", _finite, "mean entry angle of vonmises, in degrees"),
+    ("--entry-concentration", "entry_concentration", _finite, "concentration of vonmises"),
+    ("--entry-weights", "entry_weights", _weights, "histogram weights, comma-separated"),
+    ("--arrival-times", "arrival_times", str, "sequential, periodic or poisson"),
+    ("--period", "period", _finite, "time between waves of periodic arrivals"),
+    ("--arrival-rate", "arrival_rate", _finite, "waves per unit time of poisson arrivals"),
+    ("--arrivals-at-once", "arrivals_at_once", int, "attackers per wave"),
+    ("--max-active", "max_active", int, "attackers on the field at once"),
+    ("--rho-d", "rho_d", _positive_or_inf, "the defender's sensing radius (inf: unlimited)"),
+)
+"""The game options of docs/variants.md (default: the paper's game)."""
+
+
 def _add_game_flags(p: argparse.ArgumentParser) -> None:
     d = GameParams()
+    o = p.add_argument_group("game options (docs/variants.md; default: the paper's game)")
+    for flag, name, kind, text in OPTION_FLAGS:
+        shown = math.degrees(d.entry_mean) if name == "entry_mean" else getattr(d, name)
+        o.add_argument(flag, dest=f"game_{name}", type=kind, default=None,
+                       metavar="X", help=f"{text} [default: {shown}]")
     g = p.add_argument_group("game parameters (default: the paper's Simulation Results)")
     for flag, name, text in GAME_FLAGS:
         default = math.degrees(d.phi) if name == "phi" else getattr(d, name)
@@ -137,6 +173,10 @@ def _game_params(args: argparse.Namespace) -> GameParams:
         v = getattr(args, f"game_{name}", None)
         if v is not None:
             kw[name] = math.radians(v) if name == "phi" else v
+    for _, name, _, _ in OPTION_FLAGS:
+        v = getattr(args, f"game_{name}", None)
+        if v is not None:
+            kw[name] = math.radians(v) if name == "entry_mean" else v
     if getattr(args, "attackers", None) is not None:
         kw["num_attackers"] = args.attackers
     try:
