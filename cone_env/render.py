@@ -72,6 +72,7 @@ class Renderer:
         self._font: Any = None
         self._trail_d: deque[np.ndarray] = deque(maxlen=600)
         self._trail_a: deque[np.ndarray] = deque(maxlen=600)
+        self._trails_a = [self._trail_a]
         self._marks: deque[tuple[int, np.ndarray]] = deque(maxlen=400)
         self._last_event: str | None = None
         self._static = self._draw_static()
@@ -104,27 +105,38 @@ class Renderer:
 
     def reset(self, game: BatchGame) -> None:
         self._trail_d.clear()
-        self._trail_a.clear()
+        # one trail per attacker slot (the paper's game has one)
+        self._trails_a = [
+            deque([game.pos[1 + q, 0].copy()], maxlen=self._trail_a.maxlen)
+            for q in range(game.max_active)
+        ]
         self._marks.clear()
         self._last_event = None
         self._trail_d.append(game.xd[0].copy())
-        self._trail_a.append(game.xa[0].copy())
 
     def record(self, game: BatchGame, result: StepResult) -> None:
         """Update trails after a world step (called by the env every step)."""
-        ev = int(result.event[0])
-        if ev:
-            self._marks.append((ev, result.event_point[0].copy()))
-            self._trail_a.clear()
-            self._last_event = EVENT_NAMES[ev]
+        m = game.max_active
+        if result.slot_event is None:  # one slot, or no engagement ended
+            events = [int(result.event[0])] + [0] * (m - 1)
+            points = [result.event_point[0]] * m
+        else:
+            events = [int(e) for e in result.slot_event]
+            points = list(result.slot_point)
+        for q, ev in enumerate(events):
+            if ev:
+                self._marks.append((ev, points[q].copy()))
+                self._trails_a[q].clear()
+                self._last_event = EVENT_NAMES[ev]
         self._trail_d.append(game.xd[0].copy())
-        self._trail_a.append(game.xa[0].copy())
+        for q in range(m):
+            self._trails_a[q].append(game.pos[1 + q, 0].copy())
 
     def render(self, game: BatchGame) -> np.ndarray | None:
         pg, p, ss = self.pg, self.params, self._ss
         surf = self._static.copy()
         rpx = self.scale * ss
-        for trail, col in ((self._trail_d, _DEF), (self._trail_a, _ATT)):
+        for trail, col in ((self._trail_d, _DEF), *((t, _ATT) for t in self._trails_a)):
             if len(trail) > 1:
                 pts = [tuple(q) for q in self._px(np.array(trail))]
                 pg.draw.lines(surf, tuple(int(c * 0.5 + 127) for c in col), False, pts, ss)
@@ -134,15 +146,20 @@ class Renderer:
             d = 3 * ss
             pg.draw.line(surf, col, (c[0] - d, c[1] - d), (c[0] + d, c[1] + d), ss)
             pg.draw.line(surf, col, (c[0] - d, c[1] + d), (c[0] + d, c[1] - d), ss)
-        active = not game.done[0]
-        xd, xa = game.xd[0], game.xa[0]
-        if active:
+        xd = game.xd[0]
+        sensed = game.sensed()
+        for q in range(game.max_active):
+            if not game.slot_active[q, 0]:
+                continue
+            xa = game.pos[1 + q, 0]
             ca = tuple(self._px(xa)[0])
             pg.draw.circle(surf, _SENSE, ca, p.rho_a * rpx, 2 * ss)
-            if game.sensed()[0]:
+            if sensed[q]:
                 centre, radius = apollonius_circle(xa, xd, p.nu)
                 pg.draw.circle(surf, _AC, tuple(self._px(centre)[0]), float(radius) * rpx, ss)
             pg.draw.circle(surf, _ATT, ca, 6 * ss)
+        if np.isfinite(p.rho_d):  # the defender's own sensing disc (game option rho_d)
+            pg.draw.circle(surf, _DEF, tuple(self._px(xd)[0]), p.rho_d * rpx, ss)
         pg.draw.circle(surf, _DEF, tuple(self._px(xd)[0]), 7 * ss)
         frame = pg.transform.smoothscale(surf, (self.w, self.h))
         self._draw_text(frame, game)

@@ -325,3 +325,19 @@ def test_cli_flags_set_every_option(capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["run", "--trials", "2", "--attackers", "3", "--max-active", "2",
                "--arrivals-at-once", "3", "-q"])
     assert rc == 2 and "arrivals_at_once" in capsys.readouterr().err
+
+
+def test_render_draws_every_attacker_on_the_field() -> None:
+    pytest.importorskip("pygame")
+    from cone_env.render import _ATT
+
+    counts = []
+    for m in (1, 3):
+        env = cone_env.parallel_env(render_mode="rgb_array", num_attackers=3, max_active=m,
+                                    arrivals_at_once=m)
+        env.reset(seed=1)
+        frame = env.render()
+        counts.append(int(np.all(frame == np.array(_ATT, dtype=np.uint8), axis=-1).sum()))
+        env.close()
+    # three attacker discs against one (smoothscaled: their edges blend, hence not 3x)
+    assert counts[1] > 2 * counts[0] > 0
