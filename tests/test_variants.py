@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import cone_env
-from cone_env.core import BatchGame, Event, arrival_steps, entry_angles, trial_seeds
+from cone_env.arrivals import arrival_steps, entry_angles
+from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.policy import Focus
@@ -341,3 +342,15 @@ def test_render_draws_every_attacker_on_the_field() -> None:
         env.close()
     # three attacker discs against one (smoothscaled: their edges blend, hence not 3x)
     assert counts[1] > 2 * counts[0] > 0
+
+
+def test_the_abstract_algorithm_draws_the_games_entry_angles() -> None:
+    from cone_env.theory import abstract_monte_carlo
+
+    p = GameParams(num_attackers=30)
+    narrow = p.replace(entry_angle="vonmises", entry_concentration=50.0)
+    a = abstract_monte_carlo(narrow, n_trials=20, n_arrivals=30, seed=1).mean
+    b = abstract_monte_carlo(p, n_trials=20, n_arrivals=30, seed=1).mean
+    # arrivals concentrated on the axis: captured more often than uniform ones (from the
+    # capture points the defender sits at, theta_max(r) covers the axis best)
+    assert a > b

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cone_env.arrivals import entry_angles
 from cone_env.geometry import unit
 from cone_env.params import GameParams
 from cone_env.theory._util import as_array, check_choice
@@ -142,13 +143,17 @@ def abstract_monte_carlo(
     then sits at the capture point of its Stackelberg engagement (eq. stackelberg2 +
     eq. capture_point); a breach restarts it at the centre. Trial t draws its N arrival angles
     from ``default_rng(SeedSequence(seed).spawn(T)[t])`` (or from ``seed[t]`` when a sequence
-    of SeedSequences is given), so a batch equals the single runs."""
+    of SeedSequences is given), so a batch equals the single runs; by ``params.entry_angle``
+    (uniform on [-phi, phi] by default). The arrival-time options have no abstract
+    counterpart: Algorithm 1 carries only the defender's position between arrivals, and the
+    time it has between them depends on how long each engagement took."""
     if int(n_trials) < 1 or int(n_arrivals) < 1:
         raise ValueError("n_trials and n_arrivals must be >= 1")
     T, N = int(n_trials), int(n_arrivals)
     seeds = _trial_seeds(seed, T)
-    phi = params.phi
-    arrivals = np.stack([np.random.default_rng(s).uniform(-phi, phi, N) for s in seeds])
+    # (the game's entry-angle draw: uniform, as the paper's, unless params say otherwise)
+    one = params.replace(num_attackers=N)
+    arrivals = np.stack([entry_angles(one, np.random.default_rng(s)) for s in seeds])
     model = p_model(params, engagement, lemma3, nonconvex)
     readings = {"engagement": engagement, "lemma3": lemma3, "nonconvex": nonconvex}
     xd = np.zeros((T, 2))
