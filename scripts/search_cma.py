@@ -30,6 +30,7 @@ from cone_env.baselines.parametric import FAMILIES, make_parametric
 from cone_env.baselines.policy_file import save_policy_file
 
 from cone_env.cli import positive_int
+from cone_env.cli.args import add_game_flags, game_params
 from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.policy import ROLES
@@ -53,7 +54,7 @@ def search(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
     cls = FAMILIES[args.family]
     if args.role not in cls.roles:
         raise ValueError(f"--family {args.family} plays {cls.roles[0]}, not {args.role}")
-    params = GameParams()
+    params = game_params(args)  # the paper's game unless flags say otherwise
     sign = -1.0 if args.role == "defender" else 1.0  # cma minimises
     x0 = list(cls.x0)
     es = cma.CMAEvolutionStrategy(
@@ -135,6 +136,7 @@ def make_parser() -> argparse.ArgumentParser:
     ap.add_argument("--check-seed", type=int, default=2000, help="seeds of the final check")
     ap.add_argument("--check-trials", type=positive_int, default=20)
     ap.add_argument("--out", required=True)
+    add_game_flags(ap)  # e.g. a game option: --max-active 4 --arrival-times periodic
     return ap
 
 

@@ -167,6 +167,19 @@ def _add_game_flags(p: argparse.ArgumentParser) -> None:
         )
 
 
+def add_game_flags(p: argparse.ArgumentParser) -> None:
+    """The game-parameter and game-option flags of ``cone-eval run``, for scripts."""
+    _add_game_flags(p)
+
+
+def game_params(args: argparse.Namespace) -> GameParams:
+    """The :class:`GameParams` of :func:`add_game_flags`' flags (``ValueError`` if invalid)."""
+    try:
+        return _game_params(args)
+    except UserError as e:
+        raise ValueError(str(e)) from None
+
+
 def _game_params(args: argparse.Namespace) -> GameParams:
     kw: dict[str, Any] = {}
     for _, name, _ in GAME_FLAGS:
