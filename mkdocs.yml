@@ -105,6 +105,7 @@ nav:
       - Gallery: gallery.md
   - Tools:
       - cone-eval: cli.md
+      - Sweeps on Ray: sweeps.md
       - Training: training.md
   - Results:
       - Paper vs ours: results.md

@@ -526,13 +526,17 @@ def run_paper(
     command: str | None = None,
     on_run: Callable[[str, float], None] | None = None,
     workers: int | str = 1,
+    ray: bool = False,
 ) -> PaperRun:
     """Run every experiment of section Simulation Results (see the module docstring).
 
     Identical jobs run once (e.g. Phi = 60° of the base set is experiment 2). ``progress``:
     one overall tqdm bar over the runs plus a bar per run. ``on_run(name, wall_s)`` is
     called after each run. ``workers``: processes per full-dynamics run (see
-    :func:`~cone_env.evaluate.evaluate`).
+    :func:`~cone_env.evaluate.evaluate`). ``ray``: every run is a Ray task of one CPU
+    (:func:`cone_env.sweep.map_unordered`, in a :func:`cone_env.sweep.ray_session` the caller
+    opened), computed by the same calls with ``workers=1``: the same numbers, bit for bit;
+    the summary then says so under ``ray``.
     """
     if trials < 1 or attackers < 1:
         raise ValueError("trials and attackers must be >= 1")
@@ -550,25 +554,29 @@ def run_paper(
     walls: dict[Job, float] = {}
     jobs = list(dict.fromkeys([*full_plan.values(), *abs_plan.values()]))
     t_start = time.perf_counter()
-    with progress_bar(len(jobs), "cone-eval paper", "run", progress) as bar:
-        for job in jobs:
-            kind, d, a, p = job
-            bar.set_postfix_str(
-                f"{d} vs {a}, Φ={math.degrees(p.phi):g}°, ρA={p.rho_a:g}, ν={p.nu:g}, dt={p.dt:g}"
-                if kind == "full"
-                else f"abstract, Φ={math.degrees(p.phi):g}°, ρA={p.rho_a:g}, ν={p.nu:g}"
-            )
-            t0 = time.perf_counter()
-            if kind == "full":
-                cache[job] = evaluate(
-                    d, a, p, trials=trials, seed=seed, progress=progress, workers=workers
+    if ray:
+        _run_on_ray(jobs, trials, attackers, seed, cache, walls, progress, on_run)
+    else:
+        with progress_bar(len(jobs), "cone-eval paper", "run", progress) as bar:
+            for job in jobs:
+                kind, d, a, p = job
+                bar.set_postfix_str(
+                    f"{d} vs {a}, Φ={math.degrees(p.phi):g}°, ρA={p.rho_a:g}, ν={p.nu:g}, "
+                    f"dt={p.dt:g}"
+                    if kind == "full"
+                    else f"abstract, Φ={math.degrees(p.phi):g}°, ρA={p.rho_a:g}, ν={p.nu:g}"
                 )
-            else:
-                cache[job] = abstract_run(p, trials, attackers, seed, progress=progress)
-            walls[job] = time.perf_counter() - t0
-            if on_run is not None:
-                on_run(f"{kind}: {d} vs {a} [{p.short()}]", walls[job])
-            bar.update(1)
+                t0 = time.perf_counter()
+                if kind == "full":
+                    cache[job] = evaluate(
+                        d, a, p, trials=trials, seed=seed, progress=progress, workers=workers
+                    )
+                else:
+                    cache[job] = abstract_run(p, trials, attackers, seed, progress=progress)
+                walls[job] = time.perf_counter() - t0
+                if on_run is not None:
+                    on_run(f"{kind}: {d} vs {a} [{p.short()}]", walls[job])
+                bar.update(1)
     total_wall = time.perf_counter() - t_start
 
     full = {name: cache[job] for name, job in full_plan.items()}
@@ -647,9 +655,50 @@ def run_paper(
         for job in jobs
     ]
     summary["wall_s"] = total_wall
+    if ray:
+        from cone_env.sweep import ray_info
+
+        summary["ray"] = ray_info()
     summary["numbers"] = paper_numbers(summary)
     summary["claims"] = paper_claims(summary)
     return PaperRun(summary=summary, full=full, abstract=abstract, params=base)
+
+
+def _run_job(job: Job, trials: int, attackers: int, seed: int) -> tuple[Any, float]:
+    """One run of :func:`run_paper` as a Ray task: the calls of its loop, one process."""
+    kind, d, a, p = job
+    t0 = time.perf_counter()
+    if kind == "full":
+        res: Any = evaluate(d, a, p, trials=trials, seed=seed, progress=False, workers=1)
+    else:
+        res = abstract_run(p, trials, attackers, seed, progress=False)
+    return res, time.perf_counter() - t0
+
+
+def _run_on_ray(
+    jobs: list[Job],
+    trials: int,
+    attackers: int,
+    seed: int,
+    cache: dict[Job, Any],
+    walls: dict[Job, float],
+    progress: bool,
+    on_run: Callable[[str, float], None] | None,
+) -> None:
+    """Every job of :func:`run_paper` as a Ray task, into ``cache`` and ``walls`` (each run's
+    own wall time, measured in its task) as they finish."""
+    from cone_env.sweep import map_unordered
+
+    calls = [(job, trials, attackers, seed) for job in jobs]
+    with progress_bar(len(jobs), "cone-eval paper (Ray)", "run", progress) as bar:
+        for i, value, err in map_unordered(_run_job, calls, use_ray=True):
+            kind, d, a, p = jobs[i]
+            if err is not None:
+                raise RuntimeError(f"run {kind}: {d} vs {a} [{p.short()}] failed: {err}")
+            cache[jobs[i]], walls[jobs[i]] = value
+            if on_run is not None:
+                on_run(f"{kind}: {d} vs {a} [{p.short()}]", walls[jobs[i]])
+            bar.update(1)
 
 
 # ---------------------------------------------------------------------------- report
@@ -680,8 +729,14 @@ def report_markdown(summary: dict[str, Any]) -> str:
     w(
         f"cone-env {s['version']}; {s['trials']} trials × {s['attackers']} arrivals per run, "
         f"seed {s['seed']} (every run uses the same per-trial seeds, hence the same arrival "
-        f"angles); total wall time {s['wall_s']:.1f} s, full-dynamics runs on "
-        f"{s['full_dynamics'].get('workers', 1)} process(es) each.  "
+        f"angles); total wall time {s['wall_s']:.1f} s, "
+        + (
+            f"every run a Ray task of one process ({s['ray']['cpus']} CPUs, "
+            f"{s['ray']['nodes']} node(s)).  "
+            if s.get("ray")
+            else f"full-dynamics runs on {s['full_dynamics'].get('workers', 1)} process(es) "
+            "each.  "
+        )
     )
     p = GameParams.from_dict(s["params"])
     w(f"Base parameters: {p.short()}, dt={p.dt:g}, capture_radius={p.capture_radius:g}.")

@@ -70,6 +70,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_abstract(args)
         if args.command == "paper":
             return cmd_paper(args, argv)
+        if args.command == "sweep":
+            from cone_env.cli.sweep import cmd_sweep
+
+            return cmd_sweep(args)
         if args.command == "convert":
             return cmd_convert(args)
         return cmd_render(args)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import shlex
 import tempfile
@@ -52,16 +53,28 @@ def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raise UserError(f"--out {out}: cannot write in this directory ({e.strerror})") from None
     progress = _progress(args)
     command = shlex.join([PROG, *argv])
-    run = run_paper(
-        trials=trials,
-        attackers=attackers,
-        seed=args.seed,
-        angles_deg=angles,
-        convergence=not args.skip_convergence,
-        progress=progress,
-        command=command,
-        workers=args.workers,
-    )
+    session: Any = contextlib.nullcontext()
+    if getattr(args, "ray", False):
+        from cone_env.sweep import ray_available, ray_session
+
+        if not ray_available():
+            raise UserError('--ray needs Ray: pip install "cone-env[cluster]"')
+        session = ray_session()  # a new local instance, or the cluster of $RAY_ADDRESS
+    try:
+        with session:
+            run = run_paper(
+                trials=trials,
+                attackers=attackers,
+                seed=args.seed,
+                angles_deg=angles,
+                convergence=not args.skip_convergence,
+                progress=progress,
+                command=command,
+                workers=args.workers,
+                ray=getattr(args, "ray", False),
+            )
+    except ConnectionError as e:  # $RAY_ADDRESS names no cluster
+        raise UserError(f"--ray: cannot join the Ray cluster ({e})") from None
     s = run.summary
     figs: list[str] = []
     t0 = time.perf_counter()

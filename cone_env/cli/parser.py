@@ -25,10 +25,12 @@ from cone_env.cli.args import (
     _seed,
     _trust,
 )
+from cone_env.cli.sweep import add_sweep_parser
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``cone-eval`` argument parser (subcommands run, bounds, abstract, paper, render)."""
+    """The ``cone-eval`` argument parser (subcommands run, bounds, abstract, paper, sweep,
+    render, convert)."""
     ap = _Parser(
         prog=PROG,
         formatter_class=_Formatter,
@@ -39,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
             "  bounds    the paper's lower/upper bounds on the capture % (Lemmas 4-5)\n"
             "  abstract  the abstract Monte-Carlo of Algorithm 1 (no dynamics)\n"
             "  paper     every experiment of the paper: figures, summary.json, REPORT.md\n"
+            "  sweep     a grid of runs (parameters x policies x seeds) on Ray, to JSON lines\n"
             "  render    an animation (GIF/MP4) of one episode\n"
             "  convert   an SB3 .zip as a policy file that runs no code when loaded\n\n"
             "Policies (--defender/--attacker SPEC): "
@@ -174,7 +177,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
     _add_workers(p)
     p.add_argument("--skip-convergence", action="store_true", help="skip experiment 5 (dt halved)")
+    p.add_argument(
+        "--ray",
+        action="store_true",
+        help="run the experiments' runs as Ray tasks (one CPU each), on a new local Ray "
+        "instance or the cluster of $RAY_ADDRESS; the same numbers (needs the cluster extra)",
+    )
     _quiet(p)
+
+    # sweep
+    add_sweep_parser(sub)
 
     # render
     p = sub.add_parser(
