@@ -28,16 +28,12 @@ import numpy as np
 from cone_env.agents.defender import warn_once
 from numba import njit
 
-from cone_env.geometry import apollonius_circle, dot2, put_rows, unit, unit_rows
+from cone_env.geometry import apollonius_circle, dot2
 from cone_env.params import GameParams
 from cone_env.policy import Policy, engagement_index
-from cone_env.theory import (
-    capture_point,
-    capture_table,
-    capture_table_point,
-    distance_to_target,
-    max_radius_in_sector,
-)
+from cone_env.theory import capture_point, capture_table
+from cone_env.theory._util import sector_max_radius, target_distance
+from cone_env.theory.capture import table_point
 
 __all__ = ["AnalyticAttacker"]
 
@@ -73,25 +69,197 @@ def start_engagements(
 
 
 @njit(cache=True)
-def commands(
+def step_rows(
     o: np.ndarray,
+    decided: bool,
     k: np.ndarray,
-    r_out: float,
-    step: float,
-    mode: np.ndarray,
-    k_near: np.ndarray,
-    goal: np.ndarray,
-    cmd: np.ndarray,
+    const: tuple[float, float, float],
+    state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     out: np.ndarray,
-) -> None:
-    """The piecewise-constant commands ``cmd``; a row holding a capture point slows down
-    within a step (``step = nu dt``) of it, which it cannot be before ``k_near``."""
+) -> int:
+    """One step of every row (``const``: steps per unit time, ``r_out``, ``nu dt``):
+    unless ``decided`` (the step's decisions were taken), start the new engagements
+    (:func:`start_engagements`) and return, without commands, how many rows must decide
+    first; else the piecewise-constant commands ``cmd`` into ``out`` (a row holding a
+    capture point slows down within a step of it, which it cannot be before ``k_near``)
+    and 0."""
+    spu, r_out, step = const
+    mode, goal, cmd, k_near = state
+    if not decided:
+        n_decide = start_engagements(o, spu, r_out, mode, k_near, cmd, k)
+        if n_decide:
+            return n_decide
     for i in range(o.shape[0]):
         f = 1.0
         if k[i] >= k_near[i] and mode[i] == CAPTURE:
             gx, gy = goal[i, 0] - o[i, 0] * r_out, goal[i, 1] - o[i, 1] * r_out
             f = min(math.sqrt(gx * gx + gy * gy) / step, 1.0)
         out[i, 0], out[i, 1] = cmd[i, 0] * f, cmd[i, 1] * f
+    return 0
+
+
+_DecideConst = tuple[float, float, float, float, float, float, float, float, float, float]
+"""``r0, r_out, rho_a, phi, nu, tol, capture_radius, |x_C| and r_C of a tangent AC, and
+the tolerance of that test`` (see AnalyticAttacker.__init__)."""
+
+
+@njit(cache=True)
+def _nearest_target_point(cx: float, cy: float, ang: float, r0: float,
+                          phi: float) -> tuple[float, float]:
+    """Nearest point of the target R_T to the point ``c`` (at angle ``ang``) outside it."""
+    bx = by = bd = math.inf
+    if abs(ang) <= phi:
+        bx, by = r0 * math.cos(ang), r0 * math.sin(ang)
+        bd = math.sqrt((cx - bx) * (cx - bx) + (cy - by) * (cy - by))
+    for sgn in (1.0, -1.0):
+        wx, wy = math.cos(sgn * phi), math.sin(sgn * phi)
+        s = min(max(cx * wx + cy * wy, 0.0), r0)
+        qx, qy = s * wx, s * wy
+        d = math.sqrt((cx - qx) * (cx - qx) + (cy - qy) * (cy - qy))
+        if d < bd:
+            bx, by, bd = qx, qy, d
+    return bx, by
+
+
+@njit(cache=True)
+def _nearest_outer_point(ang: float, r_out: float, rho_a: float,
+                         phi: float) -> tuple[float, float]:
+    """Nearest point of the outer arc to a point at angle ``ang``, aimed ``rho_a``
+    beyond it so that the straight run crosses the arc."""
+    a = min(max(ang, -phi), phi)
+    return (r_out + rho_a) * math.cos(a), (r_out + rho_a) * math.sin(a)
+
+
+@njit(cache=True)
+def _wins_race(gx: float, gy: float, xax: float, xay: float, xdx: float, xdy: float,
+               nu: float, capture_radius: float) -> bool:
+    """The attacker reaches ``g`` ahead of the defender's capture disc."""
+    ax, ay, dx, dy = gx - xax, gy - xay, gx - xdx, gy - xdy
+    return math.sqrt(dx * dx + dy * dy) - math.sqrt(ax * ax + ay * ay) / nu > capture_radius
+
+
+@njit(cache=True)
+def _table_capture_point(cx: float, cy: float, r: float, ang: float, table: np.ndarray,
+                         const: _DecideConst) -> tuple[bool, float, float]:
+    """eq. capture_point of a (near-)tangent AC (centre ``c`` at angle ``ang``, radius
+    ``r``), which is what the analytic defender offers, read from the tangent-AC table
+    (the same argmin up to its resolution): ``(found, x, y)``; other ACs are not found."""
+    phi, c_tan, r_tan, tol = const[3], const[7], const[8], const[9]
+    cn = math.sqrt(cx * cx + cy * cy)
+    if abs(cn - c_tan) < tol and abs(r - r_tan) < tol:
+        gx, gy = table_point(ang, table, phi)
+        return True, gx, gy
+    return False, 0.0, 0.0
+
+
+@njit(cache=True)
+def table_points(c: np.ndarray, r: np.ndarray, ang: np.ndarray, table: np.ndarray,
+                 const: _DecideConst, out: np.ndarray, search: np.ndarray) -> int:
+    """:func:`_table_capture_point` over rows; ``search`` marks the rows it does not
+    find. Returns their number."""
+    n_search = 0
+    for i in range(c.shape[0]):
+        found, out[i, 0], out[i, 1] = _table_capture_point(c[i, 0], c[i, 1], r[i], ang[i],
+                                                           table, const)
+        search[i] = not found
+        n_search += not found
+    return n_search
+
+
+@njit(cache=True)
+def decide_rows(
+    xa: np.ndarray,
+    xd: np.ndarray,
+    c: np.ndarray,
+    r: np.ndarray,
+    ang: np.ndarray,
+    table: np.ndarray,
+    const: _DecideConst,
+    aware: bool,
+    own_points: bool,
+    mode: np.ndarray,
+    goal: np.ndarray,
+    search: np.ndarray,
+) -> int:
+    """Each row's decision at sensing from its AC (centre ``c`` at angle ``ang``, radius
+    ``r``): breach where the AC crosses the target by ``tol``, else evade where it
+    crosses the outer arc, else capture (``capture_aware``: breach or evade only where
+    the race is won by the capture radius). ``search`` marks the capture rows whose
+    point is not in the table (every capture row with ``own_points``). Returns their
+    number."""
+    r0, r_out, rho_a, phi, nu, tol, cap_r = const[:7]
+    # the exact tests only where cheap bounds leave the answer open (the target lies
+    # in the disc of radius r0, the AC within |c| + r of the apex); the margin is far
+    # above rounding, so the answers are the exact tests' own
+    margin = 1e-9 * r_out
+    n_search = 0
+    for i in range(xa.shape[0]):
+        cx, cy, ri = c[i, 0], c[i, 1], r[i]
+        cn = math.sqrt(cx * cx + cy * cy)
+        gx = gy = 0.0
+        breach = evade = False
+        if cn - r0 <= ri - tol + margin:
+            breach = target_distance(cx, cy, abs(ang[i]), r0, phi) < ri - tol
+            if breach:
+                gx, gy = _nearest_target_point(cx, cy, ang[i], r0, phi)
+                if aware:
+                    breach = _wins_race(gx, gy, xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1], nu,
+                                        cap_r)
+        if not breach and cn + ri >= r_out + tol - margin:
+            evade = sector_max_radius(cx, cy, abs(ang[i]), ri, phi) > r_out + tol
+            if evade:
+                gx, gy = _nearest_outer_point(ang[i], r_out, rho_a, phi)
+                if aware:  # the race is to the arc itself, not to the aim point beyond it
+                    f = r_out / (r_out + rho_a)
+                    evade = _wins_race(gx * f, gy * f, xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1],
+                                       nu, cap_r)
+        search[i] = False
+        if breach:
+            mode[i] = BREACH
+        elif evade:
+            mode[i] = EVADE
+        else:
+            mode[i] = CAPTURE
+            found = False
+            if not own_points:
+                found, gx, gy = _table_capture_point(cx, cy, ri, ang[i], table, const)
+            search[i] = not found
+            n_search += not found
+        goal[i, 0], goal[i, 1] = gx, gy
+    return n_search
+
+
+@njit(cache=True)
+def commit_decisions(
+    rows: np.ndarray,
+    xa: np.ndarray,
+    goal: np.ndarray,
+    mode: np.ndarray,
+    eng: np.ndarray,
+    k: np.ndarray,
+    step: float,
+    margin: float,
+    state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    logs: tuple[np.ndarray, np.ndarray],
+) -> None:
+    """The rows take their decisions: straight to the goal; a row holding a capture
+    point may be within a step of it from ``k_near`` on (it closes on the goal by at
+    most ``step = nu dt`` a step, and its observed position is off by float32 rounding,
+    far below ``margin``)."""
+    all_mode, all_goal, cmd, k_near = state
+    log_mode, log_goal = logs
+    for m in range(rows.shape[0]):
+        i, e = rows[m], eng[m]
+        gx, gy = goal[m, 0], goal[m, 1]
+        all_mode[i] = mode[m]
+        all_goal[i, 0], all_goal[i, 1] = gx, gy
+        tx, ty = gx - xa[m, 0], gy - xa[m, 1]
+        dist = math.sqrt(tx * tx + ty * ty)
+        u = max(dist, 1e-300)
+        cmd[i, 0], cmd[i, 1] = tx / u, ty / u
+        k_near[i] = k[m] + np.floor((dist - margin) / step) if mode[m] == CAPTURE else np.inf
+        log_mode[i, e] = mode[m]
+        log_goal[i, e, 0], log_goal[i, e, 1] = gx, gy
 
 
 class AnalyticAttacker(Policy):
@@ -129,6 +297,12 @@ class AnalyticAttacker(Policy):
             self.name = "analytic-aware"  # type: ignore[misc]
         self._steps_per_unit_time = params.max_engagement_time / params.dt
         self._table = capture_table(params)  # capture points of the tangent ACs
+        p = params
+        self._const = (
+            p.r0, p.r_out, p.rho_a, p.phi, p.nu, self.tol, p.capture_radius,
+            p.r0 + p.ac_radius, p.ac_radius, 1e-3 * p.rho_a,
+        )
+        self._step_const = (self._steps_per_unit_time, p.r_out, p.nu * p.dt)
         warn_once(params, "AnalyticAttacker")
         self.reset(0)
 
@@ -143,6 +317,7 @@ class AnalyticAttacker(Policy):
         self.k_near = np.full(batch_size, np.inf)
         self.log_mode = np.full((batch_size, n), -1, dtype=np.int8)
         self.log_goal = np.zeros((batch_size, n, 2))
+        self._state = (self.mode, self.goal, self.cmd, self.k_near)  # (compiled views)
 
     def describe(self) -> dict[str, object]:
         return {"tol": self.tol, "capture_aware": self.capture_aware}
@@ -158,116 +333,45 @@ class AnalyticAttacker(Policy):
         # from the float32 observations every step.
         p = self.params
         o = np.asarray(obs, dtype=np.float64)
-        k = np.empty(len(o))
-        n_decide = start_engagements(o, self._steps_per_unit_time, p.r_out, self.mode,
-                                     self.k_near, self.cmd, k)
-        if n_decide:
+        k, out = np.empty(len(o)), np.empty((len(o), 2))
+        if step_rows(o, False, k, self._step_const, self._state, out):
             rows = ((self.mode == RADIAL) & (o[:, 4] > 0.5)).nonzero()[0]
-            # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
             o_r = o.take(rows, 0)
             eng = engagement_index(o_r, p.num_attackers)
             self._decide(rows, o_r[:, 0:2] * p.r_out, o_r[:, 2:4] * p.r_out, eng, k[rows])
-        out = np.empty((len(o), 2))
-        commands(o, k, p.r_out, p.nu * p.dt, self.mode, self.k_near, self.goal, self.cmd, out)
+            step_rows(o, True, k, self._step_const, self._state, out)
         return out
 
     def _decide(
         self, rows: np.ndarray, xa: np.ndarray, xd: np.ndarray, eng: np.ndarray, k: np.ndarray
     ) -> None:
+        """Rows ``rows`` (attacker at ``xa``, defender at ``xd``, engagement ``eng``, step
+        ``k``) decide at sensing (:func:`decide_rows`)."""
         p = self.params
+        xa, xd = np.ascontiguousarray(xa, np.float64), np.ascontiguousarray(xd, np.float64)
         c, r = apollonius_circle(xa, xd, p.nu)
-        # The exact tests only where cheap bounds leave the answer open (the target
-        # lies in the disc of radius r0, the AC within |c| + r of the apex); the margin
-        # is far above rounding, so the answers are the exact tests' own.
-        cn = np.sqrt(dot2(c, c))
-        margin = 1e-9 * p.r_out
-        maybe_breach = np.count_nonzero(cn - p.r0 <= r - self.tol + margin)
-        maybe_evade = np.count_nonzero(cn + r >= p.r_out + self.tol - margin)
-        mode: np.ndarray | int
-        if not (maybe_breach or maybe_evade):  # the common case: the defender offers a capture
-            mode = CAPTURE
-            goal = self._capture_points(c, r, cn)
-        else:
-            no = np.zeros(len(rows), dtype=bool)
-            breach = distance_to_target(p, c) < r - self.tol if maybe_breach else no
-            if self.capture_aware and np.count_nonzero(breach):
-                breach[breach] = self._wins_race(_nearest_target_point(p, c[breach]),
-                                                 xa[breach], xd[breach])
-            evade = no
-            if maybe_evade:
-                evade = ~breach & (max_radius_in_sector(c, r, p.phi) > p.r_out + self.tol)
-            if self.capture_aware and np.count_nonzero(evade):
-                # the race is to the arc itself, not to the aim point beyond it
-                arc = _nearest_outer_point(p, c[evade]) * (p.r_out / (p.r_out + p.rho_a))
-                evade[evade] = self._wins_race(arc, xa[evade], xd[evade])
-            capture = ~breach & ~evade
-            goal = np.zeros((len(rows), 2))
-            if np.count_nonzero(breach):
-                goal[breach] = _nearest_target_point(p, c[breach])
-            if np.count_nonzero(evade):
-                goal[evade] = _nearest_outer_point(p, c[evade])
-            if np.count_nonzero(capture):
-                goal[capture] = self._capture_points(c[capture], r[capture], cn[capture])
-            mode = np.where(breach, BREACH, np.where(evade, EVADE, CAPTURE)).astype(np.int8)
-        self.mode[rows] = mode
-        put_rows(self.goal, rows, goal)
-        to_goal = goal - xa
-        put_rows(self.cmd, rows, unit_rows(to_goal))
-        # it closes on the goal by at most nu dt a step, and its observed position is
-        # off by float32 rounding (far below the margin)
-        step = p.nu * p.dt
-        margin = 1e-6 * p.r_out
-        k_near = k + np.floor((np.sqrt(dot2(to_goal, to_goal)) - margin) / step)
-        self.k_near[rows] = np.where(mode == CAPTURE, k_near, np.inf)
-        self.log_mode[rows, eng] = mode
-        self.log_goal[rows, eng] = goal
-
-    def _wins_race(self, goal: np.ndarray, xa: np.ndarray, xd: np.ndarray) -> np.ndarray:
-        """Rows whose attacker reaches ``goal`` ahead of the defender's capture disc."""
-        ga, gd = goal - xa, goal - xd
-        lead = np.sqrt(dot2(gd, gd)) - np.sqrt(dot2(ga, ga)) / self.params.nu
-        return lead > self.params.capture_radius
+        ang = np.arctan2(c[:, 1], c[:, 0])  # numpy's atan2: the goal points' bits as before
+        n = len(rows)
+        mode, goal, search = np.empty(n, np.int8), np.empty((n, 2)), np.empty(n, bool)
+        own = type(self)._capture_points is not AnalyticAttacker._capture_points
+        if decide_rows(xa, xd, c, r, ang, self._table.packed, self._const, self.capture_aware,
+                       own, mode, goal, search):
+            s = np.flatnonzero(search)
+            cs = c[s]
+            goal[s] = self._capture_points(cs, r[s], np.sqrt(dot2(cs, cs)))
+        commit_decisions(np.asarray(rows, np.int64), xa, goal, mode, np.asarray(eng, np.int64),
+                         np.asarray(k, np.float64), p.nu * p.dt, 1e-6 * p.r_out,
+                         self._state, (self.log_mode, self.log_goal))
 
     def _capture_points(self, c: np.ndarray, r: np.ndarray, cn: np.ndarray) -> np.ndarray:
         """eq. capture_point for each AC (centre ``c`` at distance ``cn`` from the apex,
-        radius ``r``); a (near-)tangent AC, which is what the analytic defender offers,
-        is read from the tangent-AC table (same argmin up to the table's resolution),
-        any other is searched."""
-        p = self.params
-        tol = 1e-3 * p.rho_a
-        tangent = (np.abs(cn - (p.r0 + p.ac_radius)) < tol) & (np.abs(r - p.ac_radius) < tol)
-        n_tangent = np.count_nonzero(tangent)
-        if n_tangent == len(c):  # the common case, without the row picking
-            return capture_table_point(self._table, np.arctan2(c[:, 1], c[:, 0]), p.phi)
-        out = np.zeros_like(c)
-        if n_tangent:
-            out[tangent] = capture_table_point(
-                self._table, np.arctan2(c[tangent, 1], c[tangent, 0]), p.phi
-            )
-        out[~tangent], _ = capture_point(p, c[~tangent], r[~tangent])
+        radius ``r``): a (near-)tangent AC from the table (:func:`table_points`), any
+        other searched (:func:`~cone_env.theory.capture_point`)."""
+        c = np.ascontiguousarray(c, np.float64)
+        out, search = np.empty_like(c), np.empty(len(c), bool)
+        ang = np.arctan2(c[:, 1], c[:, 0])
+        if table_points(c, np.asarray(r, np.float64), ang, self._table.packed, self._const,
+                        out, search):
+            s = np.flatnonzero(search)
+            out[s], _ = capture_point(self.params, c[s], r[s])
         return out
-
-
-def _nearest_target_point(p: GameParams, c: np.ndarray) -> np.ndarray:
-    """Nearest point of the target R_T to each point ``c`` outside it."""
-    ang = np.arctan2(c[:, 1], c[:, 0])
-    inside_angle = np.abs(ang) <= p.phi
-    on_arc = p.r0 * unit(ang)
-    best = np.where(inside_angle[:, None], on_arc, np.inf)
-    best_d = np.where(inside_angle, np.sqrt(dot2(c - on_arc, c - on_arc)), np.inf)
-    for sgn in (1.0, -1.0):
-        w = unit(np.array(sgn * p.phi))
-        s = np.clip(c @ w, 0.0, p.r0)
-        q = s[:, None] * w
-        d = np.sqrt(dot2(c - q, c - q))
-        better = d < best_d
-        best = np.where(better[:, None], q, best)
-        best_d = np.where(better, d, best_d)
-    return best
-
-
-def _nearest_outer_point(p: GameParams, c: np.ndarray) -> np.ndarray:
-    """Nearest point of the outer arc to each point ``c``, aimed a little beyond it so
-    that the straight run crosses the arc."""
-    ang = np.clip(np.arctan2(c[:, 1], c[:, 0]), -p.phi, p.phi)
-    return (p.r_out + p.rho_a) * unit(ang)

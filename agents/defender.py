@@ -38,10 +38,11 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
-from cone_env.geometry import apollonius, apollonius_circle, dot2, put_rows, unit, unit_rows
+from cone_env.geometry import apollonius
 from cone_env.params import GameParams
 from cone_env.policy import Policy, engagement_index
 from cone_env.theory import stackelberg_full, stackelberg_simplified
+from cone_env.theory.stackelberg import PlanInputs, plan_inputs, plan_row
 
 __all__ = ["AnalyticDefender"]
 
@@ -112,49 +113,51 @@ def warn_if_lost_from_the_centre(params: GameParams, who: str) -> None:
         )
 
 
+# constants (see AnalyticDefender.__init__): the pursuit law's, the approach events', the
+# aim's, the observation reader's
+_LawConst = tuple[float, float, float, float, float]
+_EventConst = tuple[float, float, float, float, bool, bool]
+_AimConst = tuple[float, float, float, bool]
+_ReadConst = tuple[float, float]
+_NO_ROWS = np.zeros(0, dtype=np.int64)  # (step_rows' engagement index, before it is read)
+# the per-row state (AnalyticDefender.reset)
+_State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+               np.ndarray, np.ndarray, np.ndarray]
+
+
 @njit(cache=True)
-def phase_laws(
-    phase: np.ndarray,
-    xd: np.ndarray,
-    xa: np.ndarray,
-    vel: np.ndarray,
-    ac_c0: np.ndarray,
-    ac_r0: np.ndarray,
-    const: tuple[float, float, float, float, float],
-    out: np.ndarray,
-) -> None:
-    """Each row's command by its phase: idle, stand still; approach, the planned
+def _law(
+    ph: int, xdx: float, xdy: float, xax: float, xay: float, i: int, vel: np.ndarray,
+    ac_c0: np.ndarray, ac_r0: np.ndarray, const: _LawConst,
+) -> tuple[float, float]:
+    """Row ``i``'s command by its phase ``ph``: idle, stand still; approach, the planned
     velocity ``vel``; pursue, eq. pursuit, ``(r_C(t0) + eps - r_C(t)) x_AD + nu y(t)``
     normalised (Lemma 1; the AC of the pursuit's start is ``ac_c0``, ``ac_r0``), or
     straight at the attacker within one step of it, where the law's guard term still
     pulls sideways (y(t) tends to x_A - x_C(t0), not 0) and could step past it in
     discrete time; restart, to the target centre at full speed, landing on it."""
     eps, nu, gamma, close_r, dt = const
-    for i in range(phase.shape[0]):
-        ph = phase[i]
-        ux = uy = 0.0
-        if ph == APPROACH:
-            ux, uy = vel[i, 0], vel[i, 1]
-        elif ph == PURSUE:
-            dx, dy = xa[i, 0] - xd[i, 0], xa[i, 1] - xd[i, 1]
-            dist = math.sqrt(dx * dx + dy * dy)
-            cx, cy, r = apollonius(xa[i, 0], xa[i, 1], xd[i, 0], xd[i, 1], nu, dist)
-            m = max(dist, 1e-300)
-            lx, ly = dx / m, dy / m  # the line of sight, unit
-            if r / gamma <= close_r:
-                ux, uy = lx, ly
-            else:
-                k = ac_r0[i] + eps - r
-                wx = k * lx + nu * (cx - ac_c0[i, 0])
-                wy = k * ly + nu * (cy - ac_c0[i, 1])
-                n = max(math.sqrt(wx * wx + wy * wy), 1e-300)
-                ux, uy = wx / n, wy / n
-        elif ph == RESTART:
-            r = math.sqrt(xd[i, 0] * xd[i, 0] + xd[i, 1] * xd[i, 1])
-            m = max(r, 1e-300)
-            f = min(r / dt, 1.0)
-            ux, uy = -(xd[i, 0] / m) * f, -(xd[i, 1] / m) * f
-        out[i, 0], out[i, 1] = ux, uy
+    if ph == APPROACH:
+        return vel[i, 0], vel[i, 1]
+    if ph == PURSUE:
+        dx, dy = xax - xdx, xay - xdy
+        dist = math.sqrt(dx * dx + dy * dy)
+        cx, cy, r = apollonius(xax, xay, xdx, xdy, nu, dist)
+        m = max(dist, 1e-300)
+        lx, ly = dx / m, dy / m  # the line of sight, unit
+        if r / gamma <= close_r:
+            return lx, ly
+        k = ac_r0[i] + eps - r
+        wx = k * lx + nu * (cx - ac_c0[i, 0])
+        wy = k * ly + nu * (cy - ac_c0[i, 1])
+        n = max(math.sqrt(wx * wx + wy * wy), 1e-300)
+        return wx / n, wy / n
+    if ph == RESTART:
+        r = math.sqrt(xdx * xdx + xdy * xdy)
+        m = max(r, 1e-300)
+        f = min(r / dt, 1.0)
+        return -(xdx / m) * f, -(xdy / m) * f
+    return 0.0, 0.0
 
 
 @njit(cache=True)
@@ -182,40 +185,181 @@ def read_steps(
 
 
 @njit(cache=True)
-def approach_events(
-    phase: np.ndarray,
+def _aim_row(
+    i: int, xdx: float, xdy: float, xax: float, xay: float, k: int, const: _AimConst,
+    state: _State,
+) -> None:
+    """Set row ``i``'s velocity to the one that reaches, at the planned step, the
+    engagement point implied by the attacker's observed position (``k``: the step now)."""
+    dt, nu, aim_r, _ = const
+    _, k_eng, theta_rel, theta_a0, via_centre, _, vel, _, _ = state
+    via = via_centre[i]
+    if via and xdx * xdx + xdy * xdy <= 1e-18:
+        # a path through the centre: its first leg ends when the centre is reached
+        via_centre[i] = via = False
+    remaining = max(k_eng[i] - k, 1) * dt
+    # where the attacker will be at the engagement if it keeps moving radially
+    r_a = math.sqrt(xax * xax + xay * xay)
+    f, m = max(r_a - nu * remaining, 0.0), max(r_a, 1e-12)
+    # aim a hair inside the sensing radius (aim_r): the attacker then senses us on
+    # the planned step despite float32 observations, and the AC it sees is (slightly
+    # smaller than) the planned tangent one, so never crossing the target
+    ang = theta_a0[i] + theta_rel[i]
+    ux = (xax * f / m + aim_r * math.cos(ang) - xdx) / remaining
+    uy = (xay * f / m + aim_r * math.sin(ang) - xdy) / remaining
+    if via:
+        # first leg: to the centre at full speed (time saved there is slack for the
+        # second leg), landing exactly on it
+        r_d = math.sqrt(xdx * xdx + xdy * xdy)
+        m, f = max(r_d, 1e-300), min(1.0, r_d / dt)
+        ux, uy = -(xdx / m) * f, -(xdy / m) * f
+    n = math.sqrt(ux * ux + uy * uy)
+    if n > 1.0:
+        m = max(n, 1e-300)
+        ux, uy = ux / m, uy / m
+    vel[i, 0], vel[i, 1] = ux, uy
+
+
+@njit(cache=True)
+def step_rows(
+    o: np.ndarray,
+    eng: np.ndarray,
+    read: bool,
     x: np.ndarray,
     k: np.ndarray,
-    k_eng: np.ndarray,
-    dir_a0: np.ndarray,
-    via_centre: np.ndarray,
-    const: tuple[float, float, float, float, bool, bool],
-    start: np.ndarray,
-    sensed: np.ndarray,
-    redo: np.ndarray,
-) -> tuple[int, int]:
-    """For the approaching rows: ``start`` (pursuit begins: the attacker senses the
-    defender, or the planned step came; ``sensed`` says which) and, for the others,
-    ``redo`` (re-aim: the attacker strayed from its predicted radial path, every step
-    in closed loop, and at each leg of a path through the centre). Returns the counts."""
-    rho2, r_out, nu_dt, tol2, closed_loop, nonconvex = const
-    n_start = n_redo = 0
-    for i in range(phase.shape[0]):
-        start[i] = sensed[i] = redo[i] = False
-        if phase[i] != APPROACH:
-            continue
-        dx, dy = x[i, 2] - x[i, 0], x[i, 3] - x[i, 1]
-        sensed[i] = dx * dx + dy * dy <= rho2
-        if sensed[i] or k[i] >= k_eng[i]:
-            start[i] = True
-            n_start += 1
-            continue
-        r = r_out - nu_dt * k[i]
-        ox, oy = x[i, 2] - r * dir_a0[i, 0], x[i, 3] - r * dir_a0[i, 1]
-        if ox * ox + oy * oy > tol2 or closed_loop or (nonconvex and via_centre[i]):
-            redo[i] = True
-            n_redo += 1
-    return n_start, n_redo
+    consts: tuple[_ReadConst, _EventConst, _AimConst, _LawConst, float],
+    state: _State,
+    logs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    out: np.ndarray,
+) -> int:
+    """One step of every row: with ``read``, read the observations and return early,
+    moving no one, the number of new arrivals to plan first, or -1 if some pursuit
+    starts (its log needs the engagement index ``eng``). Else, for the approaching rows,
+    start the pursuit (the attacker senses the defender, or the planned step came) or
+    re-aim (the attacker strayed from its predicted radial path; every step in closed
+    loop; at each leg of a path through the centre), then each row's command into
+    ``out``, and return 0."""
+    (r_out, spu), events, aim, law, dt = consts
+    rho2, _, nu_dt, tol2, closed_loop, nonconvex = events
+    nu = law[1]
+    phase, k_eng, _, _, via_centre, dir_a0, vel, ac_c0, ac_r0 = state
+    log_sensed_early, log_t_pursuit, log_ac_centre, log_ac_radius = logs
+    if read:
+        n_new = read_steps(o, r_out, spu, phase, x, k)
+        if n_new:
+            return n_new
+        for i in range(o.shape[0]):
+            if phase[i] == APPROACH:
+                dx, dy = x[i, 2] - x[i, 0], x[i, 3] - x[i, 1]
+                if dx * dx + dy * dy <= rho2 or k[i] >= k_eng[i]:
+                    return -1
+    for i in range(o.shape[0]):
+        xdx, xdy, xax, xay = x[i, 0], x[i, 1], x[i, 2], x[i, 3]
+        if phase[i] == APPROACH:
+            dx, dy = xax - xdx, xay - xdy
+            sensed = dx * dx + dy * dy <= rho2
+            if sensed or k[i] >= k_eng[i]:
+                # full information: eq. pursuit on the AC (eq. AC) of this moment
+                e = eng[i]
+                if sensed and k[i] < k_eng[i]:
+                    log_sensed_early[i, e] = True
+                cx, cy, r = apollonius(xax, xay, xdx, xdy, nu, math.sqrt(dx * dx + dy * dy))
+                ac_c0[i, 0], ac_c0[i, 1], ac_r0[i] = cx, cy, r
+                phase[i] = PURSUE
+                log_t_pursuit[i, e] = k[i] * dt
+                log_ac_centre[i, e, 0], log_ac_centre[i, e, 1] = cx, cy
+                log_ac_radius[i, e] = r
+            else:
+                ra = r_out - nu_dt * k[i]
+                ox, oy = xax - ra * dir_a0[i, 0], xay - ra * dir_a0[i, 1]
+                if ox * ox + oy * oy > tol2 or closed_loop or (nonconvex and via_centre[i]):
+                    _aim_row(i, xdx, xdy, xax, xay, k[i], aim, state)
+        out[i, 0], out[i, 1] = _law(phase[i], xdx, xdy, xax, xay, i, vel, ac_c0, ac_r0, law)
+    return 0
+
+
+@njit(cache=True)
+def _commit_row(
+    i: int,
+    e: int,
+    ok: bool,
+    tau: float,
+    theta: float,
+    xex: float,
+    xey: float,
+    value: float,
+    x: np.ndarray,
+    ta0: float,
+    const: _AimConst,
+    state: _State,
+    logs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """Row ``i`` takes its plan (engagement ``e``; the defender at ``x[i, 0:2]``, the
+    attacker entering at ``ta0``): log it, set the phase and aim."""
+    dt, _, _, wide = const
+    phase, k_eng, theta_rel, theta_a0, via_centre, dir_a0, _, _, _ = state
+    log_capturable, log_tau, log_value, log_xd0 = logs
+    xdx, xdy = x[i, 0], x[i, 1]
+    k = max(np.int64(np.rint(tau / dt)), 1)
+    log_capturable[i, e] = ok
+    log_tau[i, e] = k * dt if ok else np.nan
+    log_value[i, e] = value if ok else np.nan
+    log_xd0[i, e, 0], log_xd0[i, e, 1] = xdx, xdy
+    theta_a0[i], theta_rel[i], k_eng[i] = ta0, theta, k
+    # in a non-convex cone a straight path that would leave the cone goes via the
+    # centre (at the centre itself every path is straight, whatever the sign of zero)
+    via_centre[i] = wide and (
+        abs(math.atan2(xdy, xdx) - math.atan2(xey, xex)) > math.pi
+        and xdx * xdx + xdy * xdy > 1e-18
+    )
+    phase[i] = APPROACH if ok else RESTART
+    dir_a0[i, 0], dir_a0[i, 1] = math.cos(ta0), math.sin(ta0)
+    _aim_row(i, xdx, xdy, x[i, 2], x[i, 3], 0, const, state)
+
+
+@njit(cache=True)
+def plan_rows(
+    rows: np.ndarray,
+    x: np.ndarray,
+    ta0: np.ndarray,
+    eng: np.ndarray,
+    inputs: PlanInputs,
+    const: _AimConst,
+    state: _State,
+    logs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """Plan each new arrival of ``rows`` (the attackers' entry angles ``ta0``) by the
+    compiled eq. stackelberg2 (:func:`~cone_env.theory.stackelberg.plan_row`, the search
+    :func:`~cone_env.theory.stackelberg_simplified` runs), then take the plan."""
+    cand, table, s_const, s_flags = inputs
+    n = cand.shape[1]
+    fbuf, bbuf = np.empty((2, 2, n)), np.empty((2, 2, n), dtype=np.bool_)
+    for m in range(rows.shape[0]):
+        i = rows[m]
+        res = plan_row(x[i, 0], x[i, 1], ta0[m], cand, table, s_const, s_flags, fbuf, bbuf)
+        _commit_row(i, eng[i], res[0], res[2], res[3], res[4], res[5], res[8], x, ta0[m],
+                    const, state, logs)
+
+
+@njit(cache=True)
+def commit_plans(
+    rows: np.ndarray,
+    x: np.ndarray,
+    ta0: np.ndarray,
+    eng: np.ndarray,
+    ok: np.ndarray,
+    tau: np.ndarray,
+    theta: np.ndarray,
+    x_eng: np.ndarray,
+    value: np.ndarray,
+    const: _AimConst,
+    state: _State,
+    logs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """Take plans made elsewhere (the full search), one per row of ``rows``."""
+    for m in range(rows.shape[0]):
+        _commit_row(rows[m], eng[rows[m]], ok[m], tau[m], theta[m], x_eng[m, 0], x_eng[m, 1],
+                    value[m], x, ta0[m], const, state, logs)
 
 
 class AnalyticDefender(Policy):
@@ -261,17 +405,20 @@ class AnalyticDefender(Policy):
         self.plans = 0
         self._steps_per_unit_time = params.max_engagement_time / params.dt
         p = params
-        # the constants of phase_laws: the pursuit's guard (within one step of the
-        # attacker it heads straight at it) and the restart's step
-        self._law_const = (
-            self.epsilon, p.nu, p.gamma, p.capture_radius + (1.0 + p.nu) * p.dt, p.dt
-        )
-        # approach_events: the sensing test (with a hair of slack for float32
+        # the pursuit law's: eps, nu, gamma, its guard (within one step of the attacker
+        # it heads straight at it), the restart's step
+        law = (self.epsilon, p.nu, p.gamma, p.capture_radius + (1.0 + p.nu) * p.dt, p.dt)
+        # the approach events': the sensing test (with a hair of slack for float32
         # observations), the attacker's predicted radial path, the re-aim threshold
-        self._event_const = (
+        events = (
             p.rho_a**2 * (1.0 + 1e-9), p.r_out, p.nu * p.dt, (1e-5 * p.r_out) ** 2,
             self.closed_loop, bool(p.phi > np.pi / 2),
         )
+        # the aim's: step, attacker speed, the aim's depth inside the sensing circle,
+        # whether paths through the centre exist (a non-convex cone)
+        self._aim_const = (p.dt, p.nu, p.rho_a * (1.0 - _AIM_INSIDE), bool(p.phi > np.pi / 2))
+        self._consts = ((p.r_out, self._steps_per_unit_time), events, self._aim_const, law, p.dt)
+        self._inputs: PlanInputs | None = None
         self.reset(0)
 
     # ------------------------------------------------------------------ state
@@ -296,6 +443,13 @@ class AnalyticDefender(Policy):
         self.log_t_pursuit = np.full((b, n), np.nan)
         self.log_ac_centre = np.zeros((b, n, 2))
         self.log_ac_radius = np.full((b, n), np.nan)
+        # (the compiled functions' views of the state)
+        self._state = (self.phase, self.k_eng, self.theta_rel, self.theta_a0, self.via_centre,
+                       self.dir_a0, self.vel, self.ac_c0, self.ac_r0)
+        self._plan_logs = (self.log_capturable, self.log_tau, self.log_value, self.log_xd0)
+        self._pursuit_logs = (
+            self.log_sensed_early, self.log_t_pursuit, self.log_ac_centre, self.log_ac_radius
+        )
 
     def engagement_log(self) -> dict[str, np.ndarray]:
         """Per (row, engagement): the plan and what happened to it.
@@ -319,118 +473,44 @@ class AnalyticDefender(Policy):
 
     # ------------------------------------------------------------------- act
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        # The per-step work is compiled, row by row (read the observation, find the
-        # rows whose phase changes, each phase's law); the plans and the changes of
-        # phase, which few rows need in a step, are batched numpy over those rows.
-        p = self.params
+        # The per-step work is compiled, row by row (step_rows: read the observations,
+        # change phases, each phase's law); a step with new arrivals plans them first,
+        # and one where a pursuit starts reads the engagement index for its log.
         o = np.asarray(obs, dtype=np.float64)
         n = len(o)
-        x, k = np.empty((n, 4)), np.empty(n, dtype=np.int64)
-        if read_steps(o, p.r_out, self._steps_per_unit_time, self.phase, x, k):
-            new = (o[:, 4] > 0.5) & (k == 0)
-            self._plan(np.flatnonzero(new), x[:, 0:2], x[:, 2:4], self._engagement_index(o))
-        xd, xa = x[:, 0:2], x[:, 2:4]
-        start, sensed, redo = (np.empty(n, dtype=bool) for _ in range(3))
-        n_start, n_redo = approach_events(
-            self.phase, x, k, self.k_eng, self.dir_a0, self.via_centre, self._event_const,
-            start, sensed, redo,
-        )
-        if n_start:  # full information: the attacker senses us, or the planned time came
-            rows = np.flatnonzero(start)
-            eng = self._engagement_index(o)[rows]
-            early = sensed[rows] & (k[rows] < self.k_eng[rows])
-            self.log_sensed_early[rows[early], eng[early]] = True
-            self._start_pursuit(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows], eng)
-        if n_redo:  # the attacker strayed from its predicted path: re-aim
-            rows = np.flatnonzero(redo)
-            self._aim(rows, xd.take(rows, 0), xa.take(rows, 0), k[rows])
-        out = np.empty((n, 2))
-        phase_laws(self.phase, xd, xa, self.vel, self.ac_c0, self.ac_r0, self._law_const, out)
+        x, k, out = np.empty((n, 4)), np.empty(n, dtype=np.int64), np.empty((n, 2))
+        args = (x, k, self._consts, self._state, self._pursuit_logs, out)
+        todo = step_rows(o, _NO_ROWS, True, *args)
+        if todo:
+            eng = self._engagement_index(o)
+            if todo > 0:
+                self._plan(np.flatnonzero((o[:, 4] > 0.5) & (k == 0)), x, eng)
+            step_rows(o, eng, False, *args)
         return out
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
         return engagement_index(obs, self.params.num_attackers)
 
     # --------------------------------------------------------------- phases
-    def _plan(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, eng: np.ndarray) -> None:
+    def _plan(self, rows: np.ndarray, x: np.ndarray, eng: np.ndarray) -> None:
+        """Plan the arrivals of ``rows`` (positions ``x`` (n, 4), engagements ``eng``)."""
         p = self.params
-        # (take and put_rows: numpy's fancy indexing of 2-D rows is several times slower)
-        xd0, xa0 = xd.take(rows, 0), xa.take(rows, 0)
-        ta0 = np.minimum(np.maximum(np.arctan2(xa0[:, 1], xa0[:, 0]), -p.phi), p.phi)
+        x0 = x.take(rows, 0)
+        # the entry angle by numpy's atan2, as the planner's numpy wrapper is given it
+        ta0 = np.minimum(np.maximum(np.arctan2(x0[:, 3], x0[:, 2]), -p.phi), p.phi)
         t0 = time.perf_counter()
-        kw = _plan_keywords(p)
+        state, logs = self._state, self._plan_logs
         if self.mode == "simplified":
-            res = stackelberg_simplified(
-                p, xd0, ta0, refine=False, tau_step=p.dt, capture_points=False, **kw
-            )
+            if self._inputs is None:  # (built at the first plan: a bad dt raises there)
+                self._inputs = plan_inputs(p, tau_step=p.dt, **_plan_keywords(p))
+            plan_rows(rows, x, ta0, eng, self._inputs, self._aim_const, state, logs)
         else:
             # the same premise and slack as the simplified set, which it includes
-            res = stackelberg_full(p, xd0, ta0, tau_step=p.dt, **kw)
-        ok, theta, x_eng = res.capturable, res.theta, res.x_eng
-        k_eng = np.maximum(np.rint(res.tau / p.dt).astype(np.int64), 1)
+            res = stackelberg_full(p, x0[:, 0:2], ta0, tau_step=p.dt, **_plan_keywords(p))
+            commit_plans(rows, x, ta0, eng, res.capturable, res.tau, res.theta, res.x_eng,
+                         res.value, self._aim_const, state, logs)
         self.planning_time_s += time.perf_counter() - t0
         self.plans += len(rows)
-        e = eng[rows]
-        self.log_capturable[rows, e] = ok
-        self.log_tau[rows, e] = np.where(ok, k_eng * p.dt, np.nan)
-        self.log_value[rows, e] = np.where(ok, res.value, np.nan)
-        self.log_xd0[rows, e] = xd0
-        self.theta_a0[rows] = ta0
-        self.theta_rel[rows] = theta
-        self.k_eng[rows] = k_eng
-        if p.phi > np.pi / 2:  # a straight path that would leave the cone goes via the centre
-            # (at the centre itself every path is straight, whatever the sign of zero)
-            ang_eng = np.arctan2(x_eng[:, 1], x_eng[:, 0])
-            ang_d = np.arctan2(xd0[:, 1], xd0[:, 0])
-            self.via_centre[rows] = (np.abs(ang_d - ang_eng) > np.pi) & (dot2(xd0, xd0) > 1e-18)
-        else:
-            self.via_centre[rows] = False
-        self.phase[rows] = np.where(ok, APPROACH, RESTART)
-        put_rows(self.dir_a0, rows, unit(ta0))
-        self._aim(rows, xd0, xa0, np.zeros(len(rows), dtype=np.int64))
-
-    def _aim(self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray) -> None:
-        """Set ``vel`` of ``rows`` to the velocity that reaches the engagement point
-        implied by the attacker's observed position at the planned step."""
-        p = self.params
-        via = self.via_centre[rows]
-        if np.count_nonzero(via):
-            # a path through the centre: its first leg ends when the centre is reached
-            done = via & (dot2(xd, xd) <= 1e-18)
-            self.via_centre[rows[done]] = False
-            via &= ~done
-        remaining = np.maximum(self.k_eng[rows] - k, 1) * p.dt
-        # where the attacker will be at the engagement if it keeps moving radially
-        r_a = np.sqrt(dot2(xa, xa))[:, None]
-        xa_eng = xa * np.maximum(r_a - p.nu * remaining[:, None], 0.0) / np.maximum(r_a, 1e-12)
-        # aim a hair inside the sensing radius: the attacker then senses us on the
-        # planned step despite float32 observations, and the AC it sees is (slightly
-        # smaller than) the planned tangent one, so never crossing the target
-        target = xa_eng + p.rho_a * (1.0 - _AIM_INSIDE) * unit(
-            self.theta_a0[rows] + self.theta_rel[rows]
-        )
-        u = (target - xd) / remaining[:, None]
-        if np.count_nonzero(via):
-            # first leg: to the centre at full speed (time saved there is slack for the
-            # second leg), landing exactly on it
-            r_d = np.sqrt(dot2(xd[via], xd[via]))[:, None]
-            u[via] = -unit_rows(xd[via]) * np.minimum(1.0, r_d / p.dt)
-        n = np.sqrt(dot2(u, u))[:, None]
-        too_fast = n > 1.0
-        if np.count_nonzero(too_fast):
-            u = np.where(too_fast, u / np.maximum(n, 1e-300), u)
-        put_rows(self.vel, rows, u)
-
-    def _start_pursuit(
-        self, rows: np.ndarray, xd: np.ndarray, xa: np.ndarray, k: np.ndarray, eng: np.ndarray
-    ) -> None:
-        c, r = apollonius_circle(xa, xd, self.params.nu)
-        put_rows(self.ac_c0, rows, c)
-        self.ac_r0[rows] = r
-        self.phase[rows] = PURSUE
-        self.log_t_pursuit[rows, eng] = k * self.params.dt
-        self.log_ac_centre[rows, eng] = c
-        self.log_ac_radius[rows, eng] = r
 
     # convenience for benchmarks and the CLI
     def planning_ms_per_arrival(self) -> float:

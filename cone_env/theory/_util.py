@@ -1,10 +1,16 @@
-"""Shared helpers of the theory package: validation, parameter keys, small geometry."""
+"""Shared helpers of the theory package: validation, parameter keys, small geometry.
+
+The scalar helpers the compiled planners call (:func:`wrap_angle`, :func:`interp_step`,
+:func:`target_distance`, :func:`sector_max_radius`) are numba functions of one point;
+:func:`wrap` and :func:`uniform_interp` run them over arrays.
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from numba import njit
 
 from cone_env.geometry import dot2
 from cone_env.params import GameParams
@@ -63,9 +69,27 @@ def length_tol(params: GameParams) -> float:
     return REL_TOL * (params.r0 + params.rho_t)
 
 
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Angle wrapped to ``(-pi, pi]``."""
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+@njit(cache=True)
+def wrap_angle(a: float) -> float:
+    """One angle wrapped to ``(-pi, pi]`` (float ``%`` is numpy's ``mod``, to the bit)."""
+    t = math.pi - a
+    if 0.0 <= t < 2.0 * math.pi:  # t % 2 pi is t itself: skip the (slow) fmod
+        return math.pi - t
+    return math.pi - t % (2.0 * math.pi)
+
+
+@njit(cache=True)
+def _wrap_rows(x: np.ndarray, out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        out[i] = wrap_angle(x[i])
+
+
+def wrap(angle: np.ndarray | float) -> np.ndarray:
+    """Angles wrapped to ``(-pi, pi]`` (:func:`wrap_angle` over an array)."""
+    x = np.asarray(angle, dtype=np.float64)
+    out = np.empty(x.shape)
+    _wrap_rows(np.ascontiguousarray(x).reshape(-1), out.reshape(-1))
+    return out[()] if out.ndim == 0 else out
 
 
 def rot(points: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -89,15 +113,64 @@ def half_pi() -> float:
     return math.pi / 2
 
 
-def uniform_interp(x: np.ndarray, x0: float, step: float, values: np.ndarray) -> np.ndarray:
-    """Linear interpolation on the uniform grid ``x0 + k step`` (clamped at both ends);
-    faster than ``np.interp`` for large unsorted queries."""
+@njit(cache=True)
+def interp_step(x: float, x0: float, step: float, values: np.ndarray) -> float:
+    """``values`` on the uniform grid ``x0 + k step`` linearly interpolated at ``x``
+    (clamped at both ends)."""
     n = values.shape[0]
     if n == 1 or step <= 0.0:
-        return np.full(np.shape(x), values[0])
-    # (x - 0.0 == x exactly; np.minimum/np.maximum: np.clip without its overhead)
-    u = np.minimum(np.maximum((x if x0 == 0.0 else x - x0) / step, 0.0), n - 1.0)
-    k = np.minimum(u.astype(np.intp), n - 2)
-    f = u - k
+        return values[0]
+    u = min(max((x - x0) / step, 0.0), n - 1.0)  # (x - 0.0 == x exactly)
+    k = min(int(u), n - 2)
     v0 = values[k]
-    return v0 + f * (values[k + 1] - v0)
+    return v0 + (u - k) * (values[k + 1] - v0)
+
+
+@njit(cache=True)
+def _interp_rows(x: np.ndarray, x0: float, step: float, values: np.ndarray,
+                 out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        out[i] = interp_step(x[i], x0, step, values)
+
+
+def uniform_interp(x: np.ndarray, x0: float, step: float, values: np.ndarray) -> np.ndarray:
+    """Linear interpolation on the uniform grid ``x0 + k step`` (clamped at both ends;
+    :func:`interp_step` over an array); faster than ``np.interp`` for unsorted queries."""
+    xa = np.asarray(x, dtype=np.float64)
+    out = np.empty(xa.shape)
+    _interp_rows(np.ascontiguousarray(xa).reshape(-1), float(x0), float(step),
+                 np.ascontiguousarray(values, dtype=np.float64), out.reshape(-1))
+    return out[()] if out.ndim == 0 else out
+
+
+@njit(cache=True)
+def target_distance(x: float, y: float, abs_angle: float, r0: float, phi: float) -> float:
+    """Exact distance from the point ``(x, y)`` (``abs_angle = |angle x|``, from the
+    caller's atan2) to the target R_T (eq. guard_condition): the arc if the point is in
+    the sector, else the nearer wall segment."""
+    d = max(math.sqrt(x * x + y * y) - r0, 0.0) if abs_angle <= phi else math.inf
+    for sgn in (1.0, -1.0):
+        wx, wy = math.cos(sgn * phi), math.sin(sgn * phi)
+        s = min(max(x * wx + y * wy, 0.0), r0)
+        d = min(d, math.hypot(x - s * wx, y - s * wy))
+    return d
+
+
+@njit(cache=True)
+def sector_max_radius(
+    cx: float, cy: float, abs_angle: float, rho: float, phi: float
+) -> float:
+    """Exact ``max |x|`` over the disc (centre ``(cx, cy)``, ``abs_angle = |angle c|``,
+    radius ``rho``) intersected with the sector ``|angle x| <= phi`` (eq.
+    escape_condition); ``-inf`` when empty. The maximum of the convex ``|x|`` is on the
+    intersection's boundary: the disc's farthest point if in the sector, else the far
+    end of a wall chord, or (degenerately) the apex."""
+    cn = math.sqrt(cx * cx + cy * cy)
+    best = cn + rho if abs_angle <= phi else -math.inf
+    for sgn in (1.0, -1.0):
+        cw = cx * math.cos(sgn * phi) + cy * math.sin(sgn * phi)
+        disc = cw * cw - cn * cn + rho * rho
+        s_hi = cw + math.sqrt(max(disc, 0.0))
+        if disc >= 0.0 and s_hi >= 0.0:
+            best = max(best, s_hi)
+    return max(best, 0.0) if cn <= rho else best

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from cone_env.geometry import dot2, unit
 from cone_env.params import GameParams
@@ -261,6 +262,15 @@ class CaptureTable:
     def psi_max(self) -> float:
         return float(self.psi[-1])
 
+    @functools.cached_property
+    def packed(self) -> np.ndarray:
+        """(4, n) rows ``psi, value, |point|, angle(point)`` for the compiled readers
+        (:func:`table_point`): numpy's own atan2 of the entries, computed once."""
+        pt = self.point
+        out = np.stack((self.psi, self.value, hypot2(pt), np.arctan2(pt[:, 1], pt[:, 0])))
+        out.setflags(write=False)
+        return out
+
 
 @functools.lru_cache(maxsize=64)
 def _capture_table_cached(
@@ -307,17 +317,30 @@ def capture_table_lookup(
     return value, capture_table_point(table, psi, phi)
 
 
+@njit(cache=True)
+def table_point(psi: float, packed: np.ndarray, phi: float) -> tuple[float, float]:
+    """Capture point (eq. capture_point) of the tangent AC at angle ``psi`` from the
+    table (``CaptureTable.packed``): the nearest entry rotated to ``psi`` (angle clamped
+    to the cone), mirrored for ``psi < 0``."""
+    a = abs(psi)
+    k = min(int(np.rint(a / (packed[0, 1] - packed[0, 0]))), packed.shape[1] - 1)  # a >= 0
+    ang = min(max(packed[3, k] + (a - packed[0, k]), -phi), phi)
+    if psi < 0.0:
+        ang = -ang
+    return packed[2, k] * math.cos(ang), packed[2, k] * math.sin(ang)
+
+
+@njit(cache=True)
+def _table_point_rows(psi: np.ndarray, packed: np.ndarray, phi: float, out: np.ndarray) -> None:
+    for i in range(psi.shape[0]):
+        out[i, 0], out[i, 1] = table_point(psi[i], packed, phi)
+
+
 def capture_table_point(table: CaptureTable, psi: np.ndarray, phi: float) -> np.ndarray:
     """Capture point (eq. capture_point) of the tangent AC at angle ``psi`` from the
-    table: the nearest entry rotated to ``psi`` (angle clamped to the cone), mirrored
-    for ``psi < 0``."""
-    a = np.abs(psi)
-    step = table.psi[1] - table.psi[0]
-    k = np.minimum(np.rint(a / step).astype(np.intp), table.psi.size - 1)  # a >= 0
-    base = table.point[k]
-    rr = hypot2(base)
-    ang = np.minimum(
-        np.maximum(np.arctan2(base[..., 1], base[..., 0]) + (a - table.psi[k]), -phi), phi
-    )
-    ang = np.where(psi < 0.0, -ang, ang)
-    return rr[..., None] * unit(ang)
+    table (:func:`table_point` over an array)."""
+    psi = np.asarray(psi, dtype=np.float64)
+    out = np.empty((*psi.shape, 2))
+    _table_point_rows(np.ascontiguousarray(psi).reshape(-1), table.packed, float(phi),
+                      out.reshape(-1, 2))
+    return out

@@ -1,15 +1,22 @@
 """The defender's Stackelberg choice of the engagement (eq. stackelberg2 over the simplified
-capturable set, eq. stackelberg over the full one)."""
+capturable set, eq. stackelberg over the full one).
+
+eq. stackelberg2 is written once, as a compiled function of one arrival
+(:func:`plan_row`): :func:`stackelberg_simplified` runs it over its rows and the analytic
+defender calls it directly for each new arrival. Its inputs (the tangent candidates and
+the tangent-AC table) are numpy arrays computed once per geometry (:func:`plan_inputs`).
+"""
 
 from __future__ import annotations
 
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from cone_env.geometry import unit
 from cone_env.params import GameParams
 from cone_env.theory._util import (
     GeometryKey,
@@ -18,20 +25,24 @@ from cone_env.theory._util import (
     check_choice,
     geometry_key,
     hypot2,
+    interp_step,
     length_tol,
     params_from_key,
     rot,
-    uniform_interp,
-    wrap,
+    sector_max_radius,
+    wrap_angle,
 )
-from cone_env.theory.capture import capture_point, capture_table, capture_table_point
+from cone_env.theory.capture import NONCONVEX, capture_point, capture_table, table_point
 from cone_env.theory.conditions import escape_margin_exact, guard_margin_exact, tangent_theta
 from cone_env.theory.reach import ENGAGEMENTS, _tangent_param
 
 __all__ = [
     "MAX_CANDIDATES",
     "TIE_TOL",
+    "PlanInputs",
     "StackelbergResult",
+    "plan_inputs",
+    "plan_row",
     "stackelberg_full",
     "stackelberg_simplified",
 ]
@@ -40,9 +51,8 @@ TIE_TOL = 1e-9
 """Values within this of the best are ties (broken toward the earliest tau); it absorbs the
 table's interpolation error on the plateau where min P over the AC is exactly constant."""
 
-
-_SIGNS = np.array([[1.0], [-1.0]])  # (2, 1): the sign axis of the (B, 2, n) arrays
-_SIGNS.flags.writeable = False
+# rows of _TangentCandidates.packed (the compiled search reads the candidates from it)
+_TAU, _THETA, _R_ENG, _PHI_ENG, _PSI_REL, _EX, _EY, _DX, _DY = range(9)
 
 
 @dataclass(frozen=True)
@@ -82,6 +92,15 @@ class _TangentCandidates:
     dx: np.ndarray  # (n,) rho_a u(theta): from the attacker to the engagement point
     dy: np.ndarray  # (n,)
     front: bool = False  # the last candidate is the step grid's stand-in for (tau2*, pi)
+
+    @functools.cached_property
+    def packed(self) -> np.ndarray:
+        """(9, n): the per-candidate arrays as rows (``_TAU`` ... ``_DY``), for the
+        compiled search."""
+        out = np.stack([self.tau, self.theta, self.r_eng, self.phi_eng, self.psi_rel,
+                        self.ex, self.ey, self.dx, self.dy]).astype(np.float64)
+        out.setflags(write=False)
+        return out
 
 
 @functools.lru_cache(maxsize=64)
@@ -160,12 +179,13 @@ def _with_front_candidate(
 MAX_CANDIDATES = 10**6
 """Most tangent candidates per arrival (``n_candidates``, or the ``tau_step`` grid over
 [tau1*, tau2*]): checked before they are built, since a fine grid (``dt = 1e-9``: 6e9 of
-them) asks for tens of GiB. The search itself is cut into batches of
-:data:`_MAX_BATCH_ELEMENTS` elements whatever the number of arrivals."""
+them) asks for tens of GiB. Many arrivals are searched in batches of
+:data:`_MAX_BATCH_ELEMENTS` candidate evaluations whatever their number."""
 
 _MAX_BATCH_ELEMENTS = 2**22
-"""Most elements of one (B, 2, n) array of :func:`stackelberg_simplified` (32 MiB): larger
-batches of arrivals are searched in parts, with the same result."""
+"""Most candidate evaluations (B x 2 x n) of one batch of :func:`stackelberg_simplified`:
+larger batches of arrivals are searched in parts, with the same result (which bounds the
+arrays of the capture-point refinement and of the results)."""
 
 
 def _candidates(params: GameParams, n: int, tau_step: float | None) -> _TangentCandidates:
@@ -202,8 +222,8 @@ def _concat(parts: list[StackelbergResult]) -> StackelbergResult:
 
 def _canonical(xd0: np.ndarray, theta_a0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mirror so that theta_a0 >= 0 (and x_d0 upper when theta_a0 == 0): exact mirror symmetry."""
-    flip = (theta_a0 < 0.0) | ((theta_a0 == 0.0) & (xd0[:, 1] < 0.0))
-    if not np.count_nonzero(flip):  # (the planner's hot path: skip the no-op copies)
+    flip = (theta_a0 < 0.0) | ((theta_a0 == 0.0) & (xd0[:, 1] < 0.0))  # (as plan_row's)
+    if not np.count_nonzero(flip):  # (skip the no-op copies)
         return xd0, theta_a0, flip
     xd = np.where(flip[:, None], xd0 * np.array([1.0, -1.0]), xd0)
     return xd, np.where(flip, -theta_a0, theta_a0), flip
@@ -245,6 +265,216 @@ def _reach_deficit(
     if nonconvex == "cap":
         return np.where(far, np.inf, d_line - tau)
     return np.where(far, d_centre, d_line) - tau
+
+
+class PlanInputs(NamedTuple):
+    """What the compiled search (:func:`plan_row`) reads, built by :func:`plan_inputs`."""
+
+    cand: np.ndarray
+    """(9, n) the tangent candidates (``_TangentCandidates.packed``)."""
+    table: np.ndarray
+    """(4, m) the tangent-AC table (``CaptureTable.packed``)."""
+    const: tuple[float, float, float, float, float, float, float, float, float]
+    """``r_out, rho_a, nu, beta, phi, tol, via_centre_slack, sense_margin, ac_radius``."""
+    flags: tuple[int, bool, bool, bool, bool, bool]
+    """``nonconvex`` (index into NONCONVEX), ``unsensed``, ``force``, ``escape_ok`` (the
+    bound covers the whole tangent set), ``front`` (see :func:`_with_front_candidate`),
+    ``table_points`` (read the capture point from the table)."""
+
+
+def plan_inputs(
+    params: GameParams,
+    *,
+    engagement: str = "tangent",
+    lemma3: str = "exact",
+    nonconvex: str = "paper",
+    n_candidates: int = 256,
+    force: bool = False,
+    unsensed: bool = False,
+    tau_step: float | None = None,
+    table_points: bool = False,
+    via_centre_slack: float = 0.0,
+    sense_margin: float = 0.0,
+) -> PlanInputs:
+    """The candidates, table and constants of eq. stackelberg2's search for these
+    options (those of :func:`stackelberg_simplified`; ``table_points``: also the
+    attacker's best response from the table), for :func:`plan_row`."""
+    check_choice("engagement", engagement, ENGAGEMENTS)
+    cand = _candidates(params, n_candidates, tau_step)
+    table = capture_table(params, engagement, lemma3, nonconvex)
+    const = (
+        params.r_out, params.rho_a, params.nu, params.beta, params.phi, length_tol(params),
+        float(via_centre_slack), float(sense_margin), params.ac_radius,
+    )
+    flags = (
+        NONCONVEX.index(nonconvex), bool(unsensed), bool(force), bool(cand.escape_ok),
+        bool(cand.front), bool(table_points),
+    )
+    return PlanInputs(cand.packed, table.packed, const, flags)
+
+
+_PAPER, _CAP, _GEODESIC = (NONCONVEX.index(n) for n in ("paper", "cap", "geodesic"))
+
+
+@njit(cache=True)
+def plan_row(
+    xdx: float,
+    xdy: float,
+    ta: float,
+    cand: np.ndarray,
+    table: np.ndarray,
+    const: tuple[float, float, float, float, float, float, float, float, float],
+    flags: tuple[int, bool, bool, bool, bool, bool],
+    fbuf: np.ndarray,
+    bbuf: np.ndarray,
+) -> tuple[bool, bool, float, float, float, float, float, float, float, float, float]:
+    """The defender's max-min engagement (eq. stackelberg2) for one arrival: defender at
+    ``(xdx, xdy)``, attacker entering at angle ``ta``, over the tangent candidates
+    ``cand`` valued from ``table`` (:class:`PlanInputs`; ``fbuf``/``bbuf``: (2, 2, n)
+    float/bool scratch). Returns ``capturable, forced, tau, theta, x_eng, ac_centre,
+    value, capture point`` (points as x, y; see :class:`StackelbergResult`; the capture
+    point is (0, 0) unless ``table_points``)."""
+    r_out, rho_a, nu, beta, phi, tol, slack, sense_margin, ac_radius = const
+    nonconvex, unsensed, force, escape_ok, front, table_points = flags
+    n = cand.shape[1]
+    # mirror so that ta >= 0 (and x_d0 upper when ta == 0): exact mirror symmetry
+    flip = ta < 0.0 or (ta == 0.0 and xdy < 0.0)
+    if flip:
+        xdy, ta = -xdy, -ta
+    # the attacker's frame (entry direction along +x), where the candidates are fixed
+    cos_a, sin_a = math.cos(ta), math.sin(ta)
+    xr = cos_a * xdx + sin_a * xdy
+    yr = cos_a * xdy - sin_a * xdx
+    th_d = math.atan2(xdy, xdx)
+    side = 1.0 if th_d - ta >= 0.0 else -1.0  # sign index 0: the defender's side
+    start_ok = math.hypot(xr - r_out, yr) >= rho_a - tol
+    wide = phi > math.pi / 2
+    via_r = math.hypot(xr, yr) if wide else 0.0
+    far_entry = abs(th_d - ta) > math.pi
+    step = table[0, 1] - table[0, 0]
+    psi_max = table[0, table.shape[1] - 1]
+    br = beta * rho_a
+    # (2, n) per sign and candidate: |psi| (then the value), the reach deficit, in
+    # S_engage and unsensed (ok), and also reachable (feasible)
+    value, deficit = fbuf[0], fbuf[1]
+    ok, feasible = bbuf[0], bbuf[1]
+    capturable = any_ok = False
+    # (an approach that starts inside the sensing disc has no unsensed candidate)
+    n_try = 0 if unsensed and not start_ok else n
+    for s in range(2):
+        sg = side if s == 0 else -side
+        for j in range(n_try):
+            tau = cand[_TAU, j]
+            ddx = cand[_EX, j] - xr
+            ddy = sg * cand[_EY, j] - yr
+            d = math.sqrt(ddx * ddx + ddy * ddy) - tau
+            if wide:  # a path through the centre where the straight one leaves the cone
+                via = cand[_R_ENG, j] + via_r + slack - tau
+                if nonconvex == _GEODESIC:
+                    if abs(th_d - (ta + sg * cand[_PHI_ENG, j])) > math.pi:
+                        d = via
+                elif far_entry:  # the rule on the entry angle
+                    d = math.inf if nonconvex == _CAP else via
+            abs_psi = abs(wrap_angle(ta + sg * cand[_PSI_REL, j]))  # wide cones: may pass pi
+            good = abs(ta + sg * cand[_PHI_ENG, j]) <= phi + 1e-12 and abs_psi <= psi_max
+            if good and not escape_ok:
+                # the exact escape test (eq. escape_condition) of the candidate's AC
+                a = r_out - nu * tau
+                th = ta + sg * cand[_THETA, j]
+                cx = a * cos_a - br * math.cos(th)
+                cy = a * sin_a - br * math.sin(th)
+                far = sector_max_radius(cx, cy, abs(math.atan2(cy, cx)), ac_radius, phi)
+                good = r_out - far >= -tol
+            if good and unsensed:
+                # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex
+                # in t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
+                # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
+                t = max(tau, 1e-12)  # tau = 0 (tau1* < 0) is reachable only in place
+                rate = cand[_DX, j] * (ddx / t + nu) + sg * cand[_DY, j] * (ddy / t)
+                good = rate <= tol - sense_margin
+            value[s, j] = abs_psi  # (valued below where it counts)
+            ok[s, j] = good
+            deficit[s, j] = d
+            feasible[s, j] = good and d <= tol
+            any_ok = any_ok or good
+            capturable = capturable or feasible[s, j]
+    if front and capturable:
+        # the grid's stand-in for (tau2*, pi) only where no tangent candidate is
+        # feasible (see _with_front_candidate)
+        rest = False
+        for s in range(2):
+            for j in range(n - 1):
+                rest = rest or feasible[s, j]
+        if rest:
+            feasible[0, n - 1] = feasible[1, n - 1] = False
+    # value = min P over the AC, from the table; -inf where not a choice
+    forced = False
+    if capturable:
+        for s in range(2):
+            for j in range(n):
+                value[s, j] = (interp_step(value[s, j], 0.0, step, table[1])
+                               if feasible[s, j] else -math.inf)
+    elif force and any_ok:  # the least-infeasible candidates
+        forced = True
+        dmin = math.inf
+        for s in range(2):
+            for j in range(n):
+                if ok[s, j]:
+                    dmin = min(dmin, deficit[s, j])
+        for s in range(2):
+            for j in range(n):
+                near = (deficit[s, j] if ok[s, j] else math.inf) <= dmin + tol
+                value[s, j] = (interp_step(value[s, j], 0.0, step, table[1])
+                               if near else -math.inf)
+    th = tau_c = val = cpx = cpy = 0.0
+    xex, xey = xcx, xcy = xdx, xdy
+    if capturable or forced:
+        best = -math.inf
+        for s in range(2):
+            for j in range(n):
+                best = max(best, value[s, j])
+        # the earliest candidate within TIE_TOL of the best, then the defender's side
+        k, s_k = 0, 0
+        for j in range(n):
+            if value[0, j] >= best - TIE_TOL or value[1, j] >= best - TIE_TOL:
+                k, s_k = j, 0 if value[0, j] >= best - TIE_TOL else 1
+                break
+        sg = side if s_k == 0 else -side
+        th = sg * cand[_THETA, k]
+        tau_c = cand[_TAU, k]
+        a = r_out - nu * tau_c
+        xax, xay = a * cos_a, a * sin_a
+        ex, ey = math.cos(ta + th), math.sin(ta + th)
+        xex, xey = xax + rho_a * ex, xay + rho_a * ey
+        xcx, xcy = xax - br * ex, xay - br * ey
+        val = value[s_k, k]
+        if table_points:
+            cpx, cpy = table_point(wrap_angle(ta + sg * cand[_PSI_REL, k]), table, phi)
+    if flip:
+        th, xey, xcy, cpy = -th, -xey, -xcy, -cpy
+    return capturable, forced, tau_c, th, xex, xey, xcx, xcy, val, cpx, cpy
+
+
+@njit(cache=True)
+def _search_rows(
+    xd: np.ndarray,
+    ta: np.ndarray,
+    cand: np.ndarray,
+    table: np.ndarray,
+    const: tuple[float, float, float, float, float, float, float, float, float],
+    flags: tuple[int, bool, bool, bool, bool, bool],
+    flag_out: np.ndarray,
+    num_out: np.ndarray,
+) -> None:
+    """eq. stackelberg2 (:func:`plan_row`) over rows: ``flag_out`` (B, 2) capturable,
+    forced; ``num_out`` (B, 9) tau, theta, x_eng, ac_centre, value, capture point."""
+    n = cand.shape[1]
+    fbuf, bbuf = np.empty((2, 2, n)), np.empty((2, 2, n), dtype=np.bool_)
+    for i in range(xd.shape[0]):
+        res = plan_row(xd[i, 0], xd[i, 1], ta[i], cand, table, const, flags, fbuf, bbuf)
+        flag_out[i, 0], flag_out[i, 1] = res[0], res[1]
+        o = num_out[i]
+        o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8] = res[2:]
 
 
 def stackelberg_simplified(
@@ -292,7 +522,6 @@ def stackelberg_simplified(
     check_choice("engagement", engagement, ENGAGEMENTS)
     xd0, theta_a0 = _check_inputs(params, xd0, theta_a0)
     B = xd0.shape[0]
-    xd, ta, flip = _canonical(xd0, theta_a0)
     cand = _candidates(params, n_candidates, tau_step)
     if B > 1 and 2 * B * cand.tau.size > _MAX_BATCH_ELEMENTS:
         # many arrivals on a fine grid: search them in batches (rows are independent)
@@ -321,135 +550,43 @@ def stackelberg_simplified(
         return StackelbergResult(
             zb, z, z, xd0.copy(), xd0.copy(), z, pts if capture_points else None, zb
         )
-    table = capture_table(params, engagement, lemma3, nonconvex)
-    tol = length_tol(params)
-    # Work in the attacker's frame (entry direction along +x), where the candidates are
-    # fixed points; arrays are (B, 2, n): the sign of theta, then the candidate.
-    cos_a, sin_a = np.cos(ta), np.sin(ta)
-    xr = (cos_a * xd[:, 0] + sin_a * xd[:, 1])[:, None]
-    yr = (cos_a * xd[:, 1] - sin_a * xd[:, 0])[:, None]
-    th_d = np.arctan2(xd[:, 1], xd[:, 0])
-    side = np.where(th_d - ta >= 0.0, 1.0, -1.0)  # sign index 0: the defender's side
-    start_ok = np.hypot(xr[:, 0] - params.r_out, yr[:, 0]) >= params.rho_a - tol
-    step = table.psi[1] - table.psi[0]
-    # (B, 2, n) arrays (sign index 0: the defender's side); values that do not depend
-    # on the sign stay (B, 1, n) and broadcast. The candidates run along the last axis:
-    # numpy's broadcasting is slow along a short trailing one.
-    sg = side[:, None, None] * _SIGNS  # [side, -side] (np.stack is slow on tiny arrays)
-    ta3 = ta[:, None, None]
-    xr3, yr3 = xr[:, :, None], yr[:, :, None]
-    tau, phi_eng = cand.tau, cand.phi_eng
-    ddx = cand.ex - xr3
-    ddy = sg * cand.ey - yr3
-    deficit = np.sqrt(ddx * ddx + ddy * ddy) - tau
-    if params.phi > math.pi / 2:
-        via = cand.r_eng + np.hypot(xr3, yr3) + via_centre_slack - tau
-        if nonconvex == "geodesic":
-            far_c = np.abs(th_d[:, None, None] - (ta3 + sg * phi_eng)) > math.pi
-            deficit = np.where(far_c, via, deficit)
-        else:  # the rule on the entry angle
-            far = (np.abs(th_d - ta) > math.pi)[:, None, None]
-            deficit = np.where(far, np.inf if nonconvex == "cap" else via, deficit)
-    abs_psi = np.abs(wrap(ta3 + sg * cand.psi_rel))  # wide cones: |psi| may pass pi
-    value = uniform_interp(abs_psi, 0.0, step, table.value)
-    ok = (np.abs(ta3 + sg * phi_eng) <= params.phi + 1e-12) & (abs_psi <= table.psi_max)
-    if not cand.escape_ok:
-        ok &= np.stack(
-            [_tangent_escape_exact(params, cand, ta, sgn[:, None]) for sgn in (side, -side)],
-            axis=1,
-        )
-    if unsensed:
-        # Lemma 2's premise, checked directly: |d(t)|^2 (d = x_D - x_A) is convex in
-        # t with |d(tau)| = rho_a, so the approach stays unsensed iff it starts
-        # outside the disc and d(tau) . d'(tau) <= 0 (d' = approach velocity + nu)
-        t = np.maximum(tau, 1e-12)  # tau = 0 (tau1* < 0) is reachable only in place
-        rate = cand.dx * (ddx / t + params.nu) + sg * cand.dy * (ddy / t)
-        ok &= (rate <= tol - sense_margin) & start_ok[:, None, None]
-    feasible = ok & (deficit <= tol)
-    if cand.front:
-        # the grid's stand-in for (tau2*, pi) only where no tangent candidate is
-        # feasible (see _with_front_candidate)
-        feasible[:, :, -1] &= ~feasible[:, :, :-1].reshape(B, -1).any(axis=1)[:, None]
-    capturable = feasible.reshape(B, -1).any(axis=1)
-    v = np.where(feasible, value, -np.inf).reshape(B, -1)
-    forced = np.zeros(B, dtype=bool)
-    if force:
-        need = ~capturable & ok.reshape(B, -1).any(axis=1)
-        if need.any():
-            d = np.where(ok, deficit, np.inf).reshape(B, -1)[need]
-            dmin = d.min(axis=1, keepdims=True)
-            vn = np.where(d <= dmin + tol, value.reshape(B, -1)[need], -np.inf)
-            v[need] = vn
-            forced = need
-    best = v.max(axis=1, keepdims=True)
-    # the earliest candidate within TIE_TOL of the best, then the defender's side
-    near = (v >= best - TIE_TOL).reshape(B, 2, -1)
-    k = np.argmax(near[:, 0] | near[:, 1], axis=1)
-    rows = np.arange(B)
-    s_idx = np.where(near[rows, 0, k], 0, 1)
-    chosen = capturable | forced
-    sg = np.where(s_idx == 0, side, -side)
-    th = sg * cand.theta[k]
-    tau_c = cand.tau[k]
-    a = params.r_out - params.nu * tau_c
-    xa = a[:, None] * unit(ta)
-    e = unit(ta + th)
-    x_eng = xa + params.rho_a * e
-    xc = xa - params.beta * params.rho_a * e
-    val = value[rows, s_idx, k]
-    cp = None
-    if capture_points:
-        if refine:
-            cp, val_exact = capture_point(
-                params,
-                xc,
-                params.ac_radius,
-                engagement=engagement,
-                lemma3=lemma3,
+    inp = plan_inputs(
+        params, engagement=engagement, lemma3=lemma3, nonconvex=nonconvex,
+        n_candidates=n_candidates, force=force, unsensed=unsensed, tau_step=tau_step,
+        table_points=capture_points and not refine, via_centre_slack=via_centre_slack,
+        sense_margin=sense_margin,
+    )
+    flags, num = np.empty((B, 2), dtype=bool), np.empty((B, 9))
+    _search_rows(np.ascontiguousarray(xd0), np.ascontiguousarray(theta_a0), *inp, flags, num)
+    capturable, forced = flags[:, 0].copy(), flags[:, 1].copy()
+    x_eng, xc, val = num[:, 2:4].copy(), num[:, 4:6].copy(), num[:, 6].copy()
+    cp = num[:, 7:9].copy() if capture_points and not refine else None
+    if capture_points and refine:
+        # the chosen ACs' capture points solved exactly, in the mirrored frame of the
+        # search (the mirror is exact), instead of rotating the table's nearest entry
+        chosen = capturable | forced
+        flip = _canonical(xd0, theta_a0)[2]
+        mirror = np.array([1.0, -1.0])
+        cp = np.zeros((B, 2))
+        if chosen.any():
+            xc_c = np.where(flip[:, None], xc * mirror, xc)[chosen]
+            cp_c, val_exact = capture_point(
+                params, xc_c, params.ac_radius, engagement=engagement, lemma3=lemma3,
                 nonconvex=nonconvex,
             )
-            val = np.where(np.isfinite(val_exact), val_exact, val)
-        else:
-            cp = capture_table_point(table, wrap(ta + sg * cand.psi_rel[k]), params.phi)
-    # (the two fix-ups below are skipped when they change nothing: the planner's hot path)
-    if np.count_nonzero(chosen) < B:
-        th = np.where(chosen, th, 0.0)
-        tau_c = np.where(chosen, tau_c, 0.0)
-        x_eng = np.where(chosen[:, None], x_eng, xd)
-        xc = np.where(chosen[:, None], xc, xd)
-        val = np.where(chosen, val, 0.0)
-        if cp is not None:
-            cp = np.where(chosen[:, None], cp, 0.0)
-    if np.count_nonzero(flip):
-        mirror = np.array([1.0, -1.0])
-        fl = flip[:, None]
-        th = np.where(flip, -th, th)
-        x_eng = np.where(fl, x_eng * mirror, x_eng)
-        xc = np.where(fl, xc * mirror, xc)
-        if cp is not None:
-            cp = np.where(fl, cp * mirror, cp)
+            cp[chosen] = cp_c
+            val[chosen] = np.where(np.isfinite(val_exact), val_exact, val[chosen])
+        cp = np.where(flip[:, None], cp * mirror, cp)
     return StackelbergResult(
         capturable=capturable,
-        tau=tau_c,
-        theta=th,
+        tau=num[:, 0].copy(),
+        theta=num[:, 1].copy(),
         x_eng=x_eng,
         ac_centre=xc,
         value=val,
         capture_point=cp,
         forced=forced,
     )
-
-
-def _tangent_escape_exact(
-    params: GameParams, cand: _TangentCandidates, ta: np.ndarray, sg: np.ndarray
-) -> np.ndarray:
-    """Exact escape test of every tangent candidate (B, n) for one sign (only needed when
-    rho_t < 2 gamma rho_a)."""
-    a = params.r_out - params.nu * cand.tau
-    th = ta[:, None] + sg * cand.theta
-    xa = a[..., None] * unit(ta)[:, None, :]
-    xc = xa - params.beta * params.rho_a * unit(th)
-    return escape_margin_exact(params, xc, params.ac_radius) >= -length_tol(params)
 
 
 def stackelberg_full(
