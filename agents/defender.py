@@ -130,12 +130,15 @@ def _law(
     ph: int, xdx: float, xdy: float, xax: float, xay: float, i: int, vel: np.ndarray,
     ac_c0: np.ndarray, ac_r0: np.ndarray, const: _LawConst,
 ) -> tuple[float, float]:
-    """Row ``i``'s command by its phase ``ph``: idle, stand still; approach, the planned
+    """Row ``i``'s command by its phase ``ph``: approach, the planned
     velocity ``vel``; pursue, eq. pursuit, ``(r_C(t0) + eps - r_C(t)) x_AD + nu y(t)``
     normalised (Lemma 1; the AC of the pursuit's start is ``ac_c0``, ``ac_r0``), or
     straight at the attacker within one step of it, where the law's guard term still
     pulls sideways (y(t) tends to x_A - x_C(t0), not 0) and could step past it in
-    discrete time; restart, to the target centre at full speed, landing on it."""
+    discrete time; restart, and idle (no attacker in sight: with the game options of
+    docs/variants.md, between arrivals or beyond ``rho_d``), to the target centre at
+    full speed, landing on it, where under Assumption 2 the next arrival is certain to
+    be captured."""
     eps, nu, gamma, close_r, dt = const
     if ph == APPROACH:
         return vel[i, 0], vel[i, 1]
@@ -152,7 +155,7 @@ def _law(
         wy = k * ly + nu * (cy - ac_c0[i, 1])
         n = max(math.sqrt(wx * wx + wy * wy), 1e-300)
         return wx / n, wy / n
-    if ph == RESTART:
+    if ph in (RESTART, IDLE):
         r = math.sqrt(xdx * xdx + xdy * xdy)
         m = max(r, 1e-300)
         f = min(r / dt, 1.0)
@@ -490,6 +493,28 @@ class AnalyticDefender(Policy):
 
     def _engagement_index(self, obs: np.ndarray) -> np.ndarray:
         return engagement_index(obs, self.params.num_attackers)
+
+    def _retarget(self, rows: np.ndarray, obs: np.ndarray) -> None:
+        """The game options' rule (docs/variants.md): a target taken mid-course (a second
+        attacker on the field, or one first seen within ``rho_d``) cannot be planned on
+        from its arrival, so it is pursued from this moment by eq. pursuit (Lemma 1) on
+        the AC of this moment. A target at its arrival is planned as in the paper."""
+        p = self.params
+        o = np.asarray(obs, dtype=np.float64)[rows]
+        k = np.rint(o[:, 5] * self._steps_per_unit_time).astype(np.int64)
+        rows, o, k = rows[k > 0], o[k > 0], k[k > 0]
+        if not len(rows):
+            return
+        xd, xa = o[:, 0:2] * p.r_out, o[:, 2:4] * p.r_out
+        d = np.sqrt(((xa - xd) ** 2).sum(axis=1))
+        eng = self._engagement_index(o)
+        for j, i in enumerate(rows):
+            cx, cy, r = apollonius(xa[j, 0], xa[j, 1], xd[j, 0], xd[j, 1], p.nu, d[j])
+            self.ac_c0[i], self.ac_r0[i] = (cx, cy), r
+            self.phase[i] = PURSUE
+            self.log_t_pursuit[i, eng[j]] = k[j] * p.dt
+            self.log_ac_centre[i, eng[j]] = (cx, cy)
+            self.log_ac_radius[i, eng[j]] = r
 
     # --------------------------------------------------------------- phases
     def _plan(self, rows: np.ndarray, x: np.ndarray, eng: np.ndarray) -> None:

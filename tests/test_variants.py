@@ -354,3 +354,33 @@ def test_the_abstract_algorithm_draws_the_games_entry_angles() -> None:
     # arrivals concentrated on the axis: captured more often than uniform ones (from the
     # capture points the defender sits at, theta_max(r) covers the axis best)
     assert a > b
+
+
+def test_the_analytic_defender_waits_at_the_centre_and_captures_every_spaced_arrival() -> None:
+    # periodic arrivals far apart: between them the defender returns to the target centre,
+    # from which Assumption 2 makes every capture certain (docs/variants.md)
+    p = GameParams(num_attackers=12, arrival_times="periodic", period=30.0)
+    res = evaluate("analytic", "analytic", p, trials=4, seed=3)
+    assert res.counts["captures"] == 48
+    # the paper's sequential arrivals give no such time: some breach
+    assert evaluate("analytic", "analytic", p.replace(arrival_times="sequential"),
+                    trials=4, seed=3).counts["breaches"] > 0
+
+
+def test_the_analytic_defender_pursues_a_target_first_seen_mid_course() -> None:
+    from cone_env.agents.defender import PURSUE, AnalyticDefender
+
+    p = GameParams(num_attackers=2, rho_d=10.0)
+    d = AnalyticDefender(p)
+    d.reset(1)
+    # the attacker seen for the first time 40 steps into its engagement
+    t = 40 * p.dt / p.max_engagement_time
+    obs = np.array([[0.0, 0.0, 9.0 / p.r_out, 0.0, 1.0, t, 1.0]], dtype=np.float32)
+    u = d.act(obs)
+    assert d.phase[0] == PURSUE and d.log_t_pursuit[0, 0] == pytest.approx(40 * p.dt)
+    assert u[0, 0] > 0.9  # toward it, along the axis
+    # an attacker at its arrival is planned as in the paper, not pursued at once
+    d.reset(1)
+    obs[0, 2], obs[0, 5] = 1.0, 0.0
+    d.act(obs)
+    assert d.phase[0] != PURSUE and d.plans == 1
