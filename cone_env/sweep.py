@@ -72,9 +72,25 @@ __all__ = [
     "table_text",
 ]
 
-PARAM_NAMES: tuple[str, ...] = tuple("phi_deg" if n == "phi" else n for _, n, _ in GAME_FLAGS)
+OPTION_NAMES: tuple[str, ...] = (
+    "entry_angle", "entry_mean_deg", "entry_concentration", "arrival_times", "period",
+    "arrival_rate", "arrivals_at_once", "max_active", "rho_d",
+)
+"""The game options a grid may vary (docs/variants.md; the mean entry angle in degrees, as
+``cone-eval run --entry-mean-deg``). ``entry_weights`` is not an axis: a list of weights
+would read as a list of values."""
+
+_TEXT_OPTIONS = ("entry_angle", "arrival_times")
+_COUNT_OPTIONS = ("arrivals_at_once", "max_active")
+
+PARAM_NAMES: tuple[str, ...] = (
+    *("phi_deg" if n == "phi" else n for _, n, _ in GAME_FLAGS), *OPTION_NAMES
+)
 """The game parameters a grid may vary: those of ``cone-eval run``'s flags (r0, rho_a, rho_t,
-nu, phi_deg, dt, capture_radius, max_engagement_time; Φ in degrees), so the two agree."""
+nu, phi_deg, dt, capture_radius, max_engagement_time; Φ in degrees, and the game options
+:data:`OPTION_NAMES`), so the two agree."""
+
+_DEGREES = {"phi_deg": "phi", "entry_mean_deg": "entry_mean"}
 
 GRID_KEYS: tuple[str, ...] = ("defender", "attacker", "seeds", "trials", "arrivals", "params",
                               "sets")
@@ -142,7 +158,7 @@ class Cell:
         (``cone_env.cli.args._game_params``: Φ through ``math.radians``, ``num_attackers``
         = arrivals), so the numbers are the same bit for bit."""
         kw: dict[str, Any] = {
-            ("phi" if k == "phi_deg" else k): (math.radians(v) if k == "phi_deg" else v)
+            _DEGREES.get(k, k): (math.radians(v) if k in _DEGREES else v)
             for k, v in self.values
         }
         kw["num_attackers"] = self.arrivals
@@ -173,12 +189,13 @@ class Cell:
             "seed": self.seed,
             "trials": self.trials,
             "arrivals": self.arrivals,
-            "params": dict(self.values),
+            # (an unlimited rho_d as None, as GameParams.to_dict writes it: JSON has no inf)
+            "params": {k: None if v == math.inf else v for k, v in self.values},
         }
 
     def short(self) -> str:
         """One line naming the cell (progress bar, errors)."""
-        vals = ", ".join(f"{k}={v:g}" for k, v in self.values)
+        vals = ", ".join(f"{k}={_fmt_value(v)}" for k, v in self.values)
         lab = f"[{self.label}] " if self.label else ""
         return f"{lab}{self.defender} vs {self.attacker}, seed {self.seed}" + (
             f", {vals}" if vals else ""
@@ -218,7 +235,7 @@ class Grid:
                         self.trials,
                     )
                 except ValueError as e:
-                    vals = ", ".join(f"{k}={v:g}" for k, v in values) or "the defaults"
+                    vals = ", ".join(f"{k}={_fmt_value(v)}" for k, v in values) or "the defaults"
                     lab = f" (set {label!r})" if label else ""
                     raise GridError(f"cell {vals}{lab}: invalid game parameter: {e}") from None
                 for d, a, s in itertools.product(self.defenders, self.attackers, self.seeds):
@@ -273,7 +290,15 @@ def _number(where: str, v: Any) -> float:
     return float(v)
 
 
-def _param(where: str, name: str, v: Any) -> float:
+def _param(where: str, name: str, v: Any) -> Any:
+    if name in _TEXT_OPTIONS:
+        if not isinstance(v, str):
+            raise GridError(f"{where} = {v!r}: must be a name")
+        return v
+    if name in _COUNT_OPTIONS:
+        return _count(where, v, 1)
+    if name == "rho_d" and (v == math.inf or str(v).strip().lower() in ("inf", ".inf")):
+        return math.inf  # (unlimited sensing: the paper's game)
     x = _number(where, v)
     if name == "phi_deg" and not 0.0 < x < 180.0:
         raise GridError(f"{where} = {v!r}: must lie in (0, 180) degrees")
@@ -555,7 +580,10 @@ def _fmt_value(v: Any) -> str:
 def _param_value(cell: Cell, name: str) -> float:
     """A parameter the cell leaves at its default (a set that does not override it)."""
     p = cell.game_params()
-    return math.degrees(p.phi) if name == "phi_deg" else float(getattr(p, name))
+    if name in _DEGREES:
+        return math.degrees(getattr(p, _DEGREES[name]))
+    v = getattr(p, name)
+    return v if isinstance(v, str) else float(v)
 
 
 def _fields(cells: Sequence[Cell]) -> tuple[dict[str, Callable[[Cell], Any]], list[str], str]:

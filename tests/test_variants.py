@@ -384,3 +384,28 @@ def test_the_analytic_defender_pursues_a_target_first_seen_mid_course() -> None:
     obs[0, 2], obs[0, 5] = 1.0, 0.0
     d.act(obs)
     assert d.phase[0] != PURSUE and d.plans == 1
+
+
+def test_a_sweep_varies_the_options_as_run_plays_them(tmp_path, capsys) -> None:
+    import json
+
+    from cone_env.cli import main
+
+    out = tmp_path / "s.jsonl"
+    rc = main(["sweep", "--no-ray", "--defender", "pure-pursuit", "--max-active", "1", "3",
+               "--arrival-times", "periodic", "--period", "2", "--rho-d", "inf", "11",
+               "--trials", "2", "--attackers", "5", "--out", str(out), "-q"])
+    assert rc == 0
+    lines = [json.loads(t) for t in out.read_text().splitlines()]
+    assert len(lines) == 4
+    for line in lines:
+        cell = line["cell"]["params"]
+        p = GameParams(num_attackers=5, arrival_times="periodic", period=2.0,
+                       max_active=cell["max_active"],
+                       rho_d=math.inf if cell["rho_d"] is None else cell["rho_d"])
+        assert GameParams.from_dict(line["params"]) == p
+        ref = evaluate("pure-pursuit", "analytic", p, trials=2, seed=0)
+        assert line["per_trial_capture_pct"] == ref.per_trial_capture_pct.tolist()
+    capsys.readouterr()
+    rc = main(["sweep", "--no-ray", "--arrival-times", "bursty", "--out", str(out), "-q"])
+    assert rc == 2 and "bursty" in capsys.readouterr().err

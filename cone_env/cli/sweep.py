@@ -12,6 +12,7 @@ from typing import Any
 
 from cone_env.cli.args import (
     GAME_FLAGS,
+    OPTION_FLAGS,
     PROG,
     UserError,
     _angle,
@@ -25,6 +26,14 @@ from cone_env.cli.args import (
     _workers,
 )
 from cone_env.cli.io import _check_output, _output, _progress, _save_figure
+
+# the game options as axes (docs/variants.md): run's flags, but lists; entry_weights is not
+# an axis (a list of weights would read as a list of values)
+_OPTION_AXES = tuple(
+    (flag, "entry_mean_deg" if name == "entry_mean" else name,
+     (lambda t: t) if name == "rho_d" else kind, text)
+    for flag, name, kind, text in OPTION_FLAGS if name != "entry_weights"
+)
 
 DESCRIPTION = """\
 Run a grid of evaluations, each exactly 'cone-eval run' (same seed, same numbers, bit for
@@ -87,6 +96,9 @@ def add_sweep_parser(sub: Any) -> None:
         key = "phi_deg" if name == "phi" else name
         g.add_argument(flag, dest=f"grid_{key}", nargs="+", type=_angle if key == "phi_deg"
                        else _finite, metavar="X", help=f"{text}: values of the axis params.{key}")
+    for flag, key, kind, text in _OPTION_AXES:
+        g.add_argument(flag, dest=f"grid_{key}", nargs="+", type=kind, metavar="X",
+                       help=f"{text}: values of the axis params.{key}")
     _trust(p)
     r = p.add_argument_group("where the cells run")
     r.add_argument("--address", metavar="ADDR",
@@ -117,8 +129,8 @@ def _grid(args: argparse.Namespace) -> list[Any]:  # list[Cell]
             if v is not None:
                 raw[key], origins[key] = v, flag
         params = raw.get("params")
-        for flag, name, _ in GAME_FLAGS:
-            key = "phi_deg" if name == "phi" else name
+        axes = [(f, "phi_deg" if n == "phi" else n) for f, n, _ in GAME_FLAGS]
+        for flag, key in [*axes, *((f, k) for f, k, _, _ in _OPTION_AXES)]:
             v = getattr(args, f"grid_{key}")
             if v is not None:
                 params = dict(params) if isinstance(params, dict) else {}
