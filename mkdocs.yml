@@ -101,6 +101,7 @@ nav:
       - The environment card: environment.md
       - Gymnasium and SB3: gymnasium.md
       - Rules and parameters: rules.md
+      - "Game options: the paper's future work": variants.md
       - Policies: policies.md
       - Gallery: gallery.md
   - Tools:
