@@ -409,3 +409,27 @@ def test_a_sweep_varies_the_options_as_run_plays_them(tmp_path, capsys) -> None:
     capsys.readouterr()
     rc = main(["sweep", "--no-ray", "--arrival-times", "bursty", "--out", str(out), "-q"])
     assert rc == 2 and "bursty" in capsys.readouterr().err
+
+
+def test_the_variants_report_script_writes_its_table_and_figure(tmp_path) -> None:
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    pytest.importorskip("matplotlib")
+    path = Path(__file__).resolve().parents[1] / "scripts" / "variants.py"
+    spec = importlib.util.spec_from_file_location("variants_script", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    (tmp_path / "variants.md").write_text(f"intro\n{mod.START}\nold\n{mod.END}\noutro\n")
+    assert mod.main(["--trials", "2", "--attackers", "2", "--workers", "1",
+                     "--out", str(tmp_path)]) == 0
+    res = json.loads((tmp_path / "variants.json").read_text())
+    n_points = sum(len(v[1]) for v in mod.SWEEPS.values())
+    n_trained = sum(len(v[1]) for v in mod.SWEEPS.values() if v[3])
+    rows = [r for sw in res["sweeps"].values() for r in sw["rows"]]
+    assert len(rows) == n_points * len(mod.DEFENDERS) + n_trained
+    text = (tmp_path / "variants.md").read_text()
+    assert "old" not in text and text.startswith("intro") and text.endswith("outro\n")
+    assert text.count("\n| ") == 2 + n_points
+    assert (tmp_path / "variants.png").stat().st_size > 10_000
