@@ -229,21 +229,27 @@ def test_the_defender_sees_an_attacker_only_within_rho_d() -> None:
     assert n_seen and n_unseen
 
 
-def test_a_slot_never_learns_of_an_unsensed_defender() -> None:
-    # the same episode for slot 1 whatever the defender does while slot 1 cannot sense it
-    p = GameParams(num_attackers=2, max_active=2, arrivals_at_once=2, rho_d=9.0)
+@pytest.mark.parametrize("name", sorted(COMBOS))
+def test_no_attacker_learns_of_an_unsensed_defender(name: str) -> None:
+    # every slot's view is the same whatever the defender does while none senses it
+    p = GameParams(num_attackers=6, **COMBOS[name])
     views = []
     for side in (+1.0, -1.0):
-        g = BatchGame(p, 1)
-        g.reset([21])
-        view = []
-        for _ in range(60):
-            _, oa = g.observe()
-            view.append(oa[1].tobytes())
-            d = np.linalg.norm(g.pos[0, 0] - g.pos[2, 0])
-            assert d > p.rho_a
-            g.step(np.array([[0.0, side]]), np.zeros((2, 2)))
+        env = cone_env.parallel_env(params=p)
+        obs, infos = env.reset(seed=21)
+        view = [[(obs[a].tobytes(), infos[a]) for a in env.agents if a != "defender"]]
+        for _ in range(150):
+            game = env.game
+            d = np.linalg.norm(game.pos[1:, 0] - game.pos[0, 0], axis=1)
+            assert (d[game.slot_active[:, 0]] > p.rho_a).all()  # never sensed
+            # the defender wanders near the centre, on opposite sides; attackers wait
+            act = {a: np.zeros(2) for a in env.agents}
+            act["defender"] = np.array([0.0, 0.3 * side])
+            obs, rew, _term, _trunc, infos = env.step(act)
+            view.append([(obs[a].tobytes(), rew[a], infos[a]) for a in env.agents
+                         if a != "defender"])
         views.append(view)
+        assert abs(env.game.pos[0, 0, 1]) > 1.0  # the defenders really were apart
     assert views[0] == views[1]
 
 
