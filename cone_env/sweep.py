@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cone_env.cli.args import GAME_FLAGS
 from cone_env.params import GameParams
 
 __all__ = [
@@ -84,7 +83,8 @@ _TEXT_OPTIONS = ("entry_angle", "arrival_times")
 _COUNT_OPTIONS = ("arrivals_at_once", "max_active")
 
 PARAM_NAMES: tuple[str, ...] = (
-    *("phi_deg" if n == "phi" else n for _, n, _ in GAME_FLAGS), *OPTION_NAMES
+    "r0", "rho_a", "rho_t", "nu", "phi_deg", "dt", "capture_radius", "max_engagement_time",
+    *OPTION_NAMES,
 )
 """The game parameters a grid may vary: those of ``cone-eval run``'s flags (r0, rho_a, rho_t,
 nu, phi_deg, dt, capture_radius, max_engagement_time; Φ in degrees, and the game options
@@ -418,14 +418,15 @@ def run_cell(
     names: tuple[str, str] | None = None,
 ) -> dict[str, Any]:
     """One cell, computed as ``cone-eval run`` computes it: the policies from
-    ``cone_env.cli.io._make_policies`` and :func:`~cone_env.evaluate.evaluate`; the JSON of
+    :func:`~cone_env.registry.make_policy` and :func:`~cone_env.evaluate.evaluate`; the JSON of
     ``cone-eval run --json`` (plus ``host``, the machine that computed it). ``names``: the
     specs as the user wrote them, recorded in place of ``defender``/``attacker`` (which may
     be resolved paths, so that a Ray worker with another working directory finds them)."""
-    from cone_env.cli.io import _make_policies
     from cone_env.evaluate import evaluate
+    from cone_env.registry import make_policy
 
-    pol_d, pol_a = _make_policies(defender, attacker, params, trusted)
+    pol_d = make_policy(defender, "defender", params, trusted=trusted)
+    pol_a = make_policy(attacker, "attacker", params, trusted=trusted)
     res = evaluate(pol_d, pol_a, params, trials=trials, seed=seed, progress=False,
                    workers=workers)
     res.defender, res.attacker = names or (defender, attacker)

@@ -313,3 +313,14 @@ def test_the_docs_show_the_committed_phi_grid() -> None:
     text = (ROOT / "docs" / "sweeps.md").read_text(encoding="utf-8")
     block = text.split("The committed grid", 1)[1].split("```yaml\n", 1)[1].split("```", 1)[0]
     assert yaml.safe_load(block) == sweep.load_grid_file(ROOT / "examples" / "sweep_phi.yaml")
+
+
+def test_the_grid_axes_are_run_s_game_flags() -> None:
+    # (cone_env.sweep sits below the CLI and lists the names itself: they must agree)
+    from cone_env.cli.args import GAME_FLAGS, OPTION_FLAGS
+    from cone_env.sweep import PARAM_NAMES
+
+    flags = ["phi_deg" if n == "phi" else n for _, n, _ in GAME_FLAGS]
+    options = ["entry_mean_deg" if n == "entry_mean" else n for _, n, _, _ in OPTION_FLAGS
+               if n != "entry_weights"]
+    assert list(PARAM_NAMES) == flags + options
