@@ -375,3 +375,13 @@ class AnalyticAttacker(Policy):
             s = np.flatnonzero(search)
             out[s], _ = capture_point(self.params, c[s], r[s])
         return out
+
+    def compiled_parts(self) -> tuple[object, ...]:
+        """What :mod:`cone_env.fastplay`'s compiled loop passes the compiled functions for
+        this policy, as :meth:`_act` and :meth:`_decide` pass them (constants, state, the
+        tangent-AC table, whether :meth:`_capture_points` is a subclass's own, logs)."""
+        p = self.params
+        own = type(self)._capture_points is not AnalyticAttacker._capture_points
+        return (self._step_const, self._state, self._table.packed, self._const,
+                self.capture_aware, own, p.nu * p.dt, 1e-6 * p.r_out,
+                (self.log_mode, self.log_goal))

@@ -543,3 +543,15 @@ class AnalyticDefender(Policy):
 
     def describe(self) -> dict[str, Any]:
         return {"mode": self.mode, "epsilon": self.epsilon, "closed_loop": self.closed_loop}
+
+    def compiled_parts(self) -> tuple[Any, ...] | None:
+        """What :mod:`cone_env.fastplay`'s compiled loop passes the compiled functions for
+        this policy, as :meth:`_act` and :meth:`_plan` pass them (constants, state, logs, the
+        planner's inputs, built here if no plan has been made); None for the full search."""
+        if self.mode != "simplified":
+            return None
+        if self._inputs is None:
+            p = self.params
+            self._inputs = plan_inputs(p, tau_step=p.dt, **_plan_keywords(p))
+        return (self._consts, self._state, self._pursuit_logs, self._inputs, self._aim_const,
+                self._plan_logs)

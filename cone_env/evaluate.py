@@ -265,7 +265,9 @@ class _Played:
 def _play(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], bar: Any) -> _Played:
     """Reset the policies for ``seeds`` and play those trials to the end, all together.
     With several attacker slots the attacker policy plays every slot's row (slot-major)
-    and each trial's outcomes are recorded in the order its engagements end."""
+    and each trial's outcomes are recorded in the order its engagements end. A pair of
+    compiled policies in the paper's game is played by :mod:`cone_env.fastplay`'s compiled
+    loop instead (:func:`cone_env.fastplay.applies`), with the same results to the bit."""
     t_n, m = len(seeds), params.max_active
     pol_d.reset(t_n, policy_seeds(seeds, "defender"))
     pol_a.reset(m * t_n, policy_seeds(seeds, "attacker", m))
@@ -275,6 +277,10 @@ def _play(pol_d: Policy, pol_a: Policy, params: GameParams, seeds: list[int], ba
     outcomes = np.zeros((t_n, n), dtype=np.int8)
     points = np.zeros((t_n, n, 2))
     rows = np.arange(t_n)
+    from cone_env import fastplay  # (imports the compiled agents)
+
+    if fastplay.applies(pol_d, pol_a, params):  # policies and game in one compiled loop,
+        fastplay.play(pol_d, pol_a, game, bar, outcomes, points)  # to the end of every game
     while np.count_nonzero(game.done) < game.done.size:
         obs_d, obs_a = game.observe()
         res = game.step(pol_d.act(obs_d), pol_a.act(obs_a))
