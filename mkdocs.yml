@@ -108,6 +108,7 @@ nav:
       - cone-eval: cli.md
       - Sweeps on Ray: sweeps.md
       - Training: training.md
+      - Self-play on RLlib: selfplay.md
   - Results:
       - Paper vs ours: results.md
       - The paper's report (generated): paper/REPORT.md
