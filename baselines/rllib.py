@@ -435,9 +435,10 @@ class LeagueCallback(RLlibCallback):
             return
         names = matchup_names(env_runner.config.env_config)
         name = names[int(info["matchup"])]
-        pct = 100.0 * float(info["captures"]) / max(int(info["engagement"]), 1)
-        # (both reduced over the iteration's episodes)
-        metrics_logger.log_value(f"capture_pct/{name}", pct, reduce="mean")
+        # sums, reduced over the iteration's episodes and added across env runners; the
+        # driver divides (RLlib's "mean" of several env runners is a mean of their means)
+        metrics_logger.log_value(f"captures/{name}", int(info["captures"]), reduce="sum")
+        metrics_logger.log_value(f"engagements/{name}", int(info["engagement"]), reduce="sum")
         metrics_logger.log_value(f"episodes/{name}", 1, reduce="sum")
 
     # -- driver
@@ -519,12 +520,17 @@ class LeagueCallback(RLlibCallback):
             "attacker_return_mean": _num(rets.get("attacker")),
             "league_past_per_role": len(self.past["defender"]),
         }
-        for prefix in ("capture_pct", "episodes"):  # flat "a/b" keys or nested dicts
+        sums: dict[str, dict[str, float]] = {}
+        for prefix in ("captures", "engagements", "episodes"):  # flat "a/b" keys or nested
             found = {k.split("/", 1)[1]: v for k, v in er.items()
                      if isinstance(k, str) and k.startswith(prefix + "/")}
             found.update(er.get(prefix) or {})
-            for key, val in sorted(found.items()):
-                row[f"train_{prefix}/{key}"] = _num(val)
+            sums[prefix] = {k: _num(v) for k, v in found.items()}
+        for key in sorted(sums["engagements"]):
+            n, c = sums["engagements"][key], sums["captures"].get(key, math.nan)
+            ok = math.isfinite(n) and n > 0
+            row[f"train_capture_pct/{key}"] = round(100.0 * c / n, 3) if ok else math.nan
+            row[f"train_episodes/{key}"] = sums["episodes"].get(key, math.nan) if ok else 0
         return row
 
     def evaluate(self, algorithm: Any) -> dict[str, float]:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import shlex
 import sys
@@ -112,7 +113,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="sampling processes (0: sample in the driver)")
     p.add_argument("--num-envs-per-env-runner", type=int, default=8)
     p.add_argument("--address", default=None,
-                   help="Ray cluster to join ('auto' or host:port); default: a local Ray")
+                   help="Ray cluster to join ('auto' or host:port; default: $RAY_ADDRESS, "
+                        "else a new local Ray)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray")
     p.add_argument("--tune", action="store_true", help="a Tune grid over --lrs x --seeds")
     p.add_argument("--lrs", type=_floats, default=[1e-4, 3e-4])
@@ -210,8 +212,9 @@ def _init_ray(args: argparse.Namespace) -> None:
 
     if ray.is_initialized():
         return
-    if args.address:
-        ray.init(address=args.address)
+    address = args.address or os.environ.get("RAY_ADDRESS")  # (Ray's own variable)
+    if address:
+        ray.init(address=address)
     else:  # a new local Ray, never some other session's
         ray.init(address="local", num_cpus=args.num_cpus, include_dashboard=False)
 
@@ -321,10 +324,13 @@ def _versions() -> dict[str, str]:
             "cone_env": cone_env.__version__}
 
 
-def plot_curves(csv_path: Path, png: Path) -> Path:
-    """Training curves: mean episode return per role, and capture percentage (training
-    matchups, and the deterministic actors against the analytic opponents with 95%
-    intervals) against environment steps."""
+def plot_curves(
+    csv_path: Path, png: Path, smooth: int = 10, train_panel: bool = True
+) -> Path:
+    """Training curves against environment steps: mean episode return per role; both
+    learners' deterministic actors against the analytic opponents (95% intervals); with
+    ``train_panel``, the training episodes' capture percentage per matchup (means over
+    ``smooth`` iterations: an iteration ends a few long episodes)."""
     import csv
 
     import matplotlib
@@ -338,36 +344,56 @@ def plot_curves(csv_path: Path, png: Path) -> Path:
     def col(name: str) -> np.ndarray:
         return np.array([float(r.get(name) or "nan") for r in rows])
 
+    def rolling(x: np.ndarray) -> np.ndarray:
+        out = np.full_like(x, np.nan)
+        for i in range(len(x)):
+            w = x[max(0, i - smooth + 1): i + 1]
+            w = w[np.isfinite(w)]
+            out[i] = w.mean() if len(w) else np.nan
+        return out
+
     steps = col("env_steps") / 1e6
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
+    fig, axes = plt.subplots(1, 3 if train_panel else 2, figsize=(16 if train_panel else 11,
+                                                                 4.4))
+    ax1, ax2 = axes[0], axes[1]
     for role, c in (("defender", "C0"), ("attacker", "C3")):
-        ax1.plot(steps, col(f"{role}_return_mean"), c, label=f"{role} (all matchups)")
+        y = col(f"{role}_return_mean")
+        ax1.plot(steps, y, c, lw=0.5, alpha=0.35)
+        ax1.plot(steps, rolling(y), c, label=role + (" (+ shaping, if on)" if role ==
+                                                      "defender" else ""))
     ax1.axhline(0, color="k", lw=0.5)
     ax1.set(xlabel="environment steps [M]", ylabel="mean episode return",
-            title="return per role (+1 / -1 per capture)")
-    ax1.legend()
-    for name, c in (("eval_defender_vs_analytic", "C0"), ("eval_analytic_vs_attacker", "C3")):
+            title=f"return per role, all matchups ({smooth}-iteration mean)")
+    # (each point: RLlib's mean over the role's last 20 episodes)
+    ax1.legend(fontsize=8)
+    for name, c, label in (("eval_defender_vs_analytic", "C0",
+                            "learned defender vs analytic attacker"),
+                           ("eval_analytic_vs_attacker", "C3",
+                            "analytic defender vs learned attacker")):
         m = col(name)
         ok = np.isfinite(m)
         if ok.any():
-            label = ("learned defender vs analytic attacker" if "defender_vs" in name
-                     else "analytic defender vs learned attacker")
-            ax2.plot(steps[ok], m[ok], c + "o-", ms=3, label=label + " (deterministic)")
+            ax2.plot(steps[ok], m[ok], c + "o-", ms=3, label=label)
             ax2.fill_between(steps[ok], col(name + "_lo")[ok], col(name + "_hi")[ok],
-                             color=c, alpha=0.2)
-    keys = [k for k in (rows[0].keys() if rows else []) if k.startswith("train_capture_pct/")]
-    for i, k in enumerate(sorted(set().union(*(r.keys() for r in rows)) & set(keys) or keys)):
-        m = col(k)
-        ok = np.isfinite(m)
-        ax2.plot(steps[ok], m[ok], lw=0.8, alpha=0.6, color=f"C{(i + 4) % 10}",
-                 label=k.split("/", 1)[1] + " (training)")
+                             color=c, alpha=0.25)
     ax2.axhline(76.15, color="k", ls="--", lw=0.8, label="analytic vs analytic (76.15%)")
-    ax2.set(xlabel="environment steps [M]", ylabel="capture %", ylim=(0, 100),
-            title="capture percentage")
-    ax2.legend(fontsize=7, loc="best")
+    ax2.set(xlabel="environment steps [M]", ylabel="capture %", ylim=(-2, 102),
+            title="deterministic actors vs the analytic policies (95% CI)")
+    ax2.legend(fontsize=8, loc="center right")
+    if train_panel:
+        ax3 = axes[2]
+        keys = sorted({k for r in rows for k in r if k.startswith("train_capture_pct/")})
+        for i, k in enumerate(keys):
+            y = rolling(col(k))
+            ok = np.isfinite(y)
+            ax3.plot(steps[ok], y[ok], lw=1.2, color=f"C{i % 10}", label=k.split("/", 1)[1])
+        ax3.set(xlabel="environment steps [M]", ylabel="capture %", ylim=(-2, 102),
+                title=f"training episodes per matchup ({smooth}-iteration mean)")
+        if ax3.get_legend_handles_labels()[0]:  # (no matchup finished an episode yet)
+            ax3.legend(fontsize=7, ncol=2, loc="center right")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
+    fig.savefig(png, dpi=100)
     plt.close(fig)
     return png
 

@@ -294,7 +294,19 @@ def test_curve_row_of_an_iteration_without_episodes() -> None:
     row = LeagueCallback()._row({
         "training_iteration": 3, "num_env_steps_sampled_lifetime": 4800.0,
         "env_runners": {"num_episodes": nan, "module_episode_returns_mean": {},
-                        "capture_pct/self_play": nan},
+                        "captures/self_play": nan, "engagements/self_play": nan},
     })
     assert row["episodes"] == 0 and row["env_steps"] == 4800
     assert np.isnan(row["defender_return_mean"]) and np.isnan(row["train_capture_pct/self_play"])
+    # per matchup: captures over engagements of all the iteration's episodes
+    row = LeagueCallback()._row({
+        "training_iteration": 4,
+        "env_runners": {"num_episodes": 3, "captures/defender_vs_radial": 7.0,
+                        "engagements/defender_vs_radial": 20.0,
+                        "episodes/defender_vs_radial": 2.0,
+                        "captures": {"self_play": 1.0}, "engagements": {"self_play": 10.0},
+                        "episodes": {"self_play": 1.0}},
+    })
+    assert row["train_capture_pct/defender_vs_radial"] == 35.0
+    assert row["train_episodes/defender_vs_radial"] == 2.0
+    assert row["train_capture_pct/self_play"] == 10.0
