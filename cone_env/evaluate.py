@@ -478,6 +478,10 @@ def evaluate(
             played = _play(pol_d, pol_a, params, list(seeds), bar)
     else:
         chunks = [c.tolist() for c in np.array_split(np.asarray(seeds), n_workers)]
+        from cone_env import fastplay
+
+        if fastplay.applies(pol_d, pol_a, params):  # compiled once, here, not per worker
+            fastplay.prepare(pol_d, pol_a, params)
         played = _play_forked(pol_d, pol_a, params, chunks, open_bar)
     wall = time.perf_counter() - t0
     return EvalResult(

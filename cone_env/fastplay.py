@@ -47,6 +47,7 @@ cache key, and its helpers are not cached on their own (they are compiled into i
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import math
 import sys
@@ -75,7 +76,7 @@ from cone_env.core import BatchGame
 from cone_env.geometry import _apollonius_rows, dot2
 from cone_env.kernel import observe_games, step_games
 from cone_env.params import GameParams
-from cone_env.policy import Policy
+from cone_env.policy import Policy, policy_seeds
 from cone_env.theory.stackelberg import PlanInputs
 
 __all__ = [
@@ -86,6 +87,7 @@ __all__ = [
     "no_attacker_parts",
     "no_defender_parts",
     "play",
+    "prepare",
     "reached_modules",
     "sources_digest",
 ]
@@ -514,13 +516,27 @@ def entry_table(game: BatchGame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return x, y, np.minimum(np.maximum(np.arctan2(y, x), -p.phi), p.phi)
 
 
+def prepare(pol_d: Policy, pol_a: Policy, params: GameParams) -> None:
+    """Compile (or load from the cache) the loop in this process without playing, on
+    copies of the policies: :func:`cone_env.evaluate.evaluate` calls it before forking
+    its workers, so that they inherit the compiled code instead of each compiling it.
+    Only for a pair that :func:`applies`."""
+    d, a = copy.deepcopy(pol_d), copy.deepcopy(pol_a)
+    d.reset(1, policy_seeds([0], "defender"))
+    a.reset(1, policy_seeds([0], "attacker"))
+    game = BatchGame(params.replace(num_attackers=1), 1)
+    game.reset([0])
+    play(d, a, game, None, np.zeros((1, 1), np.int8), np.zeros((1, 1, 2)), compile_only=True)
+
+
 def play(pol_d: Policy, pol_a: Policy, game: BatchGame, bar: Any, outcomes: np.ndarray,
-         points: np.ndarray) -> None:
+         points: np.ndarray, *, compile_only: bool = False) -> None:
     """Play the batch of ``game`` (just reset, as the policies) to the end with the
     compiled loop, writing each engagement's outcome and event point into ``outcomes``
     (B, N) and ``points`` (B, N, 2), as ``evaluate._play`` does; ``bar`` gets the
     engagements as they end (every few thousand steps). Only for a pair that
-    :func:`applies`."""
+    :func:`applies`. ``compile_only``: build the loop and call it for no step (see
+    :func:`prepare`)."""
     found = kinds(pol_d, pol_a)
     if found is None:
         raise ValueError(f"no compiled loop for {pol_d.name} vs {pol_a.name}")
@@ -556,6 +572,9 @@ def play(pol_d: Policy, pol_a: Policy, game: BatchGame, bar: Any, outcomes: np.n
     req, req_out = dw[9], dw[10]
     c, r, ang, goal, search = aw[7], aw[8], aw[9], aw[13], aw[14]
     cx, cy = c[:, 0], c[:, 1]
+    if compile_only:
+        _run(loop, 0)  # (stops before its first step: budget 0)
+        return
     while True:
         t0 = time.perf_counter()
         status = _run(loop, budget)

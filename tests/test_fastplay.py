@@ -13,7 +13,10 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from typing import Any
 
 import numba
@@ -274,3 +277,27 @@ def test_the_loops_cache_key_covers_the_modules_it_reaches() -> None:
         "cone_env.agents.attacker", "cone_env.theory.stackelberg", "cone_env.theory.capture",
     } <= reached.keys()
     assert len(fastplay.sources_digest()) == 64
+
+
+_PREPARE_SCRIPT = """
+import json
+from cone_env import fastplay
+from cone_env.params import GameParams
+from cone_env.registry import make_policy
+p = GameParams(num_attackers=7)
+d, a = make_policy("analytic", "defender", p), make_policy("analytic", "attacker", p)
+before = len(fastplay._run.signatures)
+fastplay.prepare(d, a, p)
+print(json.dumps([before, len(fastplay._run.signatures), d.plans, d.planning_time_s]))
+"""
+
+
+def test_prepare_compiles_the_loop_before_the_workers_fork_and_leaves_the_policies() -> None:
+    """In a fresh process (nothing compiled yet) ``prepare`` leaves the loop compiled, so
+    forked workers inherit it rather than each compiling it; the policies passed in are
+    not touched (it plays copies)."""
+    out = subprocess.run([sys.executable, "-c", _PREPARE_SCRIPT], capture_output=True,
+                         text=True, check=True, timeout=600)
+    before, after, plans, planning = json.loads(out.stdout.strip().splitlines()[-1])
+    assert (before, after) == (0, 1)
+    assert plans == 0 and planning == 0.0
