@@ -255,8 +255,11 @@ class BatchGame:
             (params.r_out * (1 + 1e-12)) ** 2,
             bool(params.phi <= math.pi / 2),
             int(params.arrivals_at_once),
+            params.arrival_times != "sequential",
         )
         self._u = np.zeros((1 + m, b, 2))
+        # the defender's rows and the attacker rows (slot-major) of the commands, as views
+        self._u_rows = (self._u[0], self._u[1:].reshape(m * b, 2))
         self._event = np.zeros((m, b), dtype=np.int64)
         self._event_point = np.zeros((m, b, 2))
         self._terminated = np.zeros(b, dtype=bool)
@@ -343,7 +346,7 @@ class BatchGame:
             admit(
                 int(i), self.pos, self._entry_points, self.arrivals, self.arrival_steps,
                 self.slot_theta, self.slot_active, self.slot_steps, self.spawned, 0,
-                p.arrivals_at_once,
+                p.arrivals_at_once, p.arrival_times != "sequential",
             )
         self.started = True
 
@@ -360,17 +363,14 @@ class BatchGame:
         """
         if not self.started:
             raise RuntimeError("BatchGame.step() called before reset()")
-        b, m, u = self.batch_size, self.max_active, self._u
-        for k, (a, who, rows) in enumerate(((u_d, "defender", b), (u_a, "attacker", m * b))):
-            if type(a) is np.ndarray and a.shape == (rows, 2) and a.dtype.kind == "f":
-                # (finiteness is checked by the kernel, before any move)
-                u[k : k + m if k else 1] = a.reshape(-1, b, 2)
+        b, m = self.batch_size, self.max_active
+        for dst, a, who in zip(self._u_rows, (u_d, u_a), ("defender", "attacker")):
+            if type(a) is np.ndarray and a.shape == dst.shape and a.dtype.kind == "f":
+                dst[...] = a  # (finiteness is checked by the kernel, before any move)
             else:
-                u[k : k + m if k else 1] = as_real_actions(
-                    a, (rows, 2), f"{who} action"
-                ).reshape(-1, b, 2)
+                dst[...] = as_real_actions(a, dst.shape, f"{who} action")
         ended = step_games(
-            self.pos, u, self._entry_points, self.arrivals, self.arrival_steps,
+            self.pos, self._u, self._entry_points, self.arrivals, self.arrival_steps,
             self.slot_theta, self.slot_active, self.slot_steps, self.spawned, self.engagement,
             self.steps, self.counts, self.done, self._remaining, self._event,
             self._event_point, self._terminated, self._const,

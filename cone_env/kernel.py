@@ -63,9 +63,10 @@ def admit(
     spawned: np.ndarray,
     step: int,
     wave: int,
+    timed: bool,
 ) -> None:
     """The arrivals of game ``i`` at the end of episode step ``step``, into its free slots
-    in order: ``"sequential"`` (``due[i, 0] < 0``), a wave of ``wave`` attackers when the
+    in order: ``"sequential"`` (not ``timed``), a wave of ``wave`` attackers when the
     field is empty; otherwise every attacker whose arrival step ``due[i, j]`` has come.
     An attacker that finds no free slot stays due and enters when one frees."""
     n = arrivals.shape[1]
@@ -73,7 +74,7 @@ def admit(
     j = spawned[i]
     if j >= n:
         return
-    if due[i, 0] < 0:
+    if not timed:
         for q in range(m):
             if s_active[q, i]:
                 return
@@ -114,7 +115,9 @@ def step_games(
     event: np.ndarray,
     event_point: np.ndarray,
     terminated: np.ndarray,
-    const: tuple[float, float, float, float, float, int, float, float, float, float, bool, int],
+    const: tuple[
+        float, float, float, float, float, int, float, float, float, float, bool, int, bool
+    ],
 ) -> int:
     """One step of every game, in place; returns how many engagements ended, or
     ``-1 - i`` if game ``i`` has a non-finite command (then nothing moved).
@@ -125,9 +128,9 @@ def step_games(
     arrays ``s_*`` are (m, B); ``event`` (m, B), ``event_point`` (m, B, 2) and
     ``terminated`` (B,) are written for every game. ``const``: dt, nu dt, cos phi,
     sin phi, the apex radius, the steps of a timeout, R_out, the squared radii of the
-    capture, breach and evasion tests, whether the cone is convex, and the attackers
-    per wave."""
-    dt, nu_dt, c, s, apex, max_steps, r_out, rc2, r02, re2, convex, wave = const
+    capture, breach and evasion tests, whether the cone is convex, the attackers
+    per wave and whether arrivals are timed (not ``"sequential"``)."""
+    dt, nu_dt, c, s, apex, max_steps, r_out, rc2, r02, re2, convex, wave, timed = const
     b = pos.shape[1]
     m = s_active.shape[0]
     n = entry.shape[1]
@@ -152,6 +155,7 @@ def step_games(
         xd1, yd1 = clamp(xd1, yd1, r_out)
         pos[0, i, 0], pos[0, i, 1] = xd1, yd1
         steps[i] += 1
+        ended_here = False
         for q in range(m):
             if not s_active[q, i]:
                 continue
@@ -178,6 +182,7 @@ def step_games(
                 ev = _TIMEOUT
             if ev == 0:
                 continue
+            ended_here = True
             ended += 1
             event[q, i] = ev
             px = xa0 + lam1 * (xa1 - xa0)
@@ -196,8 +201,14 @@ def step_games(
             done[i] = True
             remaining[i] = 0.0
         else:
-            admit(i, pos, entry, arrivals, due, s_theta, s_active, s_t, spawned, steps[i], wave)
-            remaining[i] = (n - eng) / n
+            # admit can admit only after an engagement ended or when a timed arrival is
+            # due: called only then (a call, passing eight arrays, would triple the step)
+            j = spawned[i]
+            if ended_here or (timed and j < n and due[i, j] <= steps[i]):
+                admit(i, pos, entry, arrivals, due, s_theta, s_active, s_t, spawned, steps[i],
+                      wave, timed)
+            if ended_here:  # (it changes with the engagement count only)
+                remaining[i] = (n - eng) / n
     return ended
 
 
