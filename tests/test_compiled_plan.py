@@ -245,7 +245,10 @@ def test_the_defender_plans_what_the_wrapper_finds(name: str) -> None:
 
 
 @pytest.mark.parametrize("phi", [math.radians(60), math.radians(120), 0.05])
-def test_compiled_escape_and_guard_scalars_equal_the_numpy_predicates(phi: float) -> None:
+def test_the_numpy_predicates_are_the_compiled_scalars_over_arrays(phi: float) -> None:
+    """``max_radius_in_sector`` and ``distance_to_target`` run the planner's scalars (one
+    copy of eq. escape_condition and eq. guard_condition), with numpy's shapes: a scalar
+    radius and leading axes broadcast."""
     rng = np.random.default_rng(5)
     n = 2000
     c = rng.uniform(-15.0, 15.0, (n, 2))
@@ -257,6 +260,11 @@ def test_compiled_escape_and_guard_scalars_equal_the_numpy_predicates(phi: float
     p = GameParams(phi=phi)
     dist = [target_distance(c[i, 0], c[i, 1], ang[i], p.r0, phi) for i in range(n)]
     np.testing.assert_array_equal(dist, distance_to_target(p, c))
+    grid = c.reshape(40, 50, 2)
+    np.testing.assert_array_equal(distance_to_target(p, grid), np.reshape(dist, (40, 50)))
+    one = [sector_max_radius(c[i, 0], c[i, 1], ang[i], 2.5, phi) for i in range(n)]
+    np.testing.assert_array_equal(max_radius_in_sector(grid, 2.5, phi), np.reshape(one, (40, 50)))
+    assert max_radius_in_sector(c[7], rho[7], phi).shape == ()
 
 
 _PLAN_SCRIPT = """

@@ -174,3 +174,41 @@ def sector_max_radius(
         if disc >= 0.0 and s_hi >= 0.0:
             best = max(best, s_hi)
     return max(best, 0.0) if cn <= rho else best
+
+
+@njit(cache=True)
+def _target_distance_rows(x: np.ndarray, ang: np.ndarray, r0: float, phi: float,
+                          out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        out[i] = target_distance(x[i, 0], x[i, 1], ang[i], r0, phi)
+
+
+@njit(cache=True)
+def _sector_max_radius_rows(c: np.ndarray, ang: np.ndarray, rho: np.ndarray, phi: float,
+                            out: np.ndarray) -> None:
+    for i in range(c.shape[0]):
+        out[i] = sector_max_radius(c[i, 0], c[i, 1], ang[i], rho[i], phi)
+
+
+def _abs_angle(p: np.ndarray) -> np.ndarray:
+    """``|angle p|`` of rows ``p`` (N, 2), numpy's ``arctan2`` (the callers' bits)."""
+    return np.ascontiguousarray(np.abs(np.arctan2(p[:, 1], p[:, 0])))
+
+
+def target_distances(x: np.ndarray, r0: float, phi: float) -> np.ndarray:
+    """:func:`target_distance` of each point of ``x`` (..., 2), shape (...)."""
+    rows = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+    out = np.empty(x.shape[:-1])
+    _target_distance_rows(rows, _abs_angle(rows), float(r0), float(phi), out.reshape(-1))
+    return out[()] if out.ndim == 0 else out
+
+
+def sector_max_radii(c: np.ndarray, rho: np.ndarray, phi: float) -> np.ndarray:
+    """:func:`sector_max_radius` of each disc (centres ``c`` (..., 2), radii ``rho``
+    broadcast against them), shape the broadcast of ``c[..., 0]`` and ``rho``."""
+    shape = np.broadcast_shapes(c.shape[:-1], np.shape(rho))
+    rows = np.ascontiguousarray(np.broadcast_to(c, (*shape, 2)), dtype=np.float64).reshape(-1, 2)
+    rr = np.ascontiguousarray(np.broadcast_to(rho, shape), dtype=np.float64).reshape(-1)
+    out = np.empty(shape)
+    _sector_max_radius_rows(rows, _abs_angle(rows), rr, float(phi), out.reshape(-1))
+    return out[()] if out.ndim == 0 else out

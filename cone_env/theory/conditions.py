@@ -15,14 +15,20 @@ the sin^2 rewritings (eq. critical_theta ... critical_theta_guard').
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 
 import numpy as np
 
 from cone_env.geometry import apollonius_circle, unit
 from cone_env.params import GameParams
-from cone_env.theory._util import as_array, as_points, check_choice, hypot2, length_tol
+from cone_env.theory._util import (
+    as_array,
+    as_points,
+    check_choice,
+    length_tol,
+    sector_max_radii,
+    target_distances,
+)
 
 __all__ = [
     "CLOSED_FORMS",
@@ -83,45 +89,18 @@ def _xc_sq(params: GameParams, a: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return (a - br) ** 2 + 4.0 * a * br * s2
 
 
-@functools.lru_cache(maxsize=64)
-def _wall_units(phi: float) -> tuple[tuple[float, float], tuple[float, float]]:
-    """``unit(phi)`` and ``unit(-phi)``, the wall directions, cached (hot in the agents)."""
-    up, down = unit(phi), unit(-phi)
-    return (float(up[0]), float(up[1])), (float(down[0]), float(down[1]))
-
-
 def distance_to_target(params: GameParams, x: np.ndarray) -> np.ndarray:
-    """Exact distance from points ``x`` (..., 2) to the target R_T (eq. guard_condition)."""
-    x = as_points("x", x)
-    r = hypot2(x)
-    ang = np.abs(np.arctan2(x[..., 1], x[..., 0]))
-    d = np.where(ang <= params.phi, np.maximum(r - params.r0, 0.0), np.inf)
-    for w in _wall_units(params.phi):
-        s = np.minimum(np.maximum(x[..., 0] * w[0] + x[..., 1] * w[1], 0.0), params.r0)
-        d = np.minimum(d, np.hypot(x[..., 0] - s * w[0], x[..., 1] - s * w[1]))
-    return d
+    """Exact distance from points ``x`` (..., 2) to the target R_T (eq. guard_condition;
+    the compiled scalar :func:`~cone_env.theory._util.target_distance` over the points)."""
+    return target_distances(as_points("x", x), params.r0, params.phi)
 
 
 def max_radius_in_sector(centre: np.ndarray, radius: np.ndarray | float, phi: float) -> np.ndarray:
     """Exact ``max |x|`` over the disc (centre, radius) intersected with the sector
-    ``|angle x| <= phi`` (eq. escape_condition); ``-inf`` when the intersection is empty.
-
-    The maximum of the convex ``|x|`` is attained on the boundary of the intersection: at
-    the disc's farthest point if it lies in the sector, or where the circle meets a wall
-    ray (the far end of the wall chord), or (degenerately) at the apex.
+    ``|angle x| <= phi`` (eq. escape_condition); ``-inf`` when the intersection is empty
+    (the compiled scalar :func:`~cone_env.theory._util.sector_max_radius` over the discs).
     """
-    c = as_points("centre", centre)
-    rho = as_array("radius", radius)
-    cn = hypot2(c)
-    ang = np.abs(np.arctan2(c[..., 1], c[..., 0]))
-    best = np.where(ang <= phi, cn + rho, -np.inf)
-    for w in _wall_units(phi):
-        cw = c[..., 0] * w[0] + c[..., 1] * w[1]
-        disc = cw * cw - cn * cn + rho * rho
-        s_hi = cw + np.sqrt(np.maximum(disc, 0.0))
-        ok = (disc >= 0.0) & (s_hi >= 0.0)
-        best = np.maximum(best, np.where(ok, s_hi, -np.inf))
-    return np.maximum(best, np.where(cn <= rho, 0.0, -np.inf))
+    return sector_max_radii(as_points("centre", centre), as_array("radius", radius), phi)
 
 
 # --------------------------------------------------------------------------- exact predicates
