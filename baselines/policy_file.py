@@ -136,6 +136,32 @@ def layers_from_linear(modules: Any) -> list[tuple[np.ndarray, np.ndarray]]:
     ]
 
 
+def exported_actor_meta(
+    path: str | Path,
+    role: str,
+    *,
+    source: str,
+    name: str = "",
+    radial: bool = False,
+    command: str = "",
+    trained: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The description of a trained actor exported as an MLP on the raw observation that
+    plays its Gaussian mean clipped to [-1, 1] (the SB3 and RLlib exports): ``radial``, it
+    plays radially until sensed; ``trained``, how it was trained (values as strings)."""
+    return {
+        "kind": "mlp",
+        "role": role,
+        "name": name or Path(path).stem,
+        "features": "obs",
+        "action_clip": 1.0,
+        "radial_until_sensed": bool(radial),
+        "source": source,
+        "command": command,
+        "trained": {k: str(v) for k, v in (trained or {}).items()},
+    }
+
+
 def save_policy_file(path: str | Path, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Path:
     """Write a policy file (``meta`` gains ``format`` and ``version``)."""
     if meta.get("role") not in ROLES:

@@ -36,7 +36,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from cone_env.baselines.policy_file import MLPPolicy, layers_from_linear, save_policy_file
+from cone_env.baselines.policy_file import (
+    MLPPolicy,
+    exported_actor_meta,
+    layers_from_linear,
+    save_policy_file,
+)
 from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
@@ -356,17 +361,10 @@ def policy_file_from_rllib(
     (see :func:`mlp_policy_from_rllib`). ``radial``: the attacker was trained with
     ``radial_until_sensed`` and plays so (``meta["radial_until_sensed"]``)."""
     pol = mlp_policy_from_rllib(module, params, role, radial=radial)
-    meta = {
-        "kind": "mlp",
-        "role": role,
-        "name": name or Path(path).stem,
-        "features": "obs",
-        "action_clip": 1.0,
-        "radial_until_sensed": bool(radial),
-        "source": "RLlib PPO RLModule actor (deterministic: the Gaussian mean, clipped)",
-        "command": command,
-        "trained": {k: str(v) for k, v in (trained or {}).items()},
-    }
+    meta = exported_actor_meta(
+        path, role, name=name, radial=radial, command=command, trained=trained,
+        source="RLlib PPO RLModule actor (deterministic: the Gaussian mean, clipped)",
+    )
     return save_policy_file(path, meta, pol.arrays())
 
 

@@ -18,7 +18,11 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from cone_env.baselines.policy_file import layers_from_linear, save_policy_file
+from cone_env.baselines.policy_file import (
+    exported_actor_meta,
+    layers_from_linear,
+    save_policy_file,
+)
 
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, radial_until_sensed
@@ -198,15 +202,9 @@ def policy_file_from_sb3(
     arrays: dict[str, np.ndarray] = {"feat_mean": np.zeros(7), "feat_std": np.ones(7)}
     for i, (w, b) in enumerate(layers):
         arrays[f"W{i}"], arrays[f"b{i}"] = w, b
-    out = {
-        "kind": "mlp",
-        "role": role,
-        "name": name or Path(path).stem,
-        "features": "obs",
-        "action_clip": 1.0,
-        "radial_until_sensed": bool(meta.get("radial_until_sensed", False)),
-        "source": f"SB3 {type(model).__name__} actor (deterministic)",
-        "command": command,
-        "trained": {k: str(v) for k, v in meta.items() if k != "role"},
-    }
+    out = exported_actor_meta(
+        path, role, name=name, radial=bool(meta.get("radial_until_sensed", False)),
+        command=command, source=f"SB3 {type(model).__name__} actor (deterministic)",
+        trained={k: v for k, v in meta.items() if k != "role"},
+    )
     return save_policy_file(path, out, arrays)
