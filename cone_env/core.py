@@ -258,8 +258,7 @@ class BatchGame:
             params.arrival_times != "sequential",
         )
         self._u = np.zeros((1 + m, b, 2))
-        # the defender's rows and the attacker rows (slot-major) of the commands, as views
-        self._u_rows = (self._u[0], self._u[1:].reshape(m * b, 2))
+        self._u_rows = self._command_rows()
         self._event = np.zeros((m, b), dtype=np.int64)
         self._event_point = np.zeros((m, b, 2))
         self._terminated = np.zeros(b, dtype=bool)
@@ -289,6 +288,20 @@ class BatchGame:
     def t_steps(self) -> np.ndarray:
         """``(B,)`` steps played in the first slot's engagement (a view)."""
         return self.slot_steps[0]
+
+    def _command_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The defender's rows and the attacker rows (slot-major) of the commands, as
+        views of ``_u`` (a copy or a pickle would part them from it: rebuilt then)."""
+        return self._u[0], self._u[1:].reshape(self.max_active * self.batch_size, 2)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_u_rows"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._u_rows = self._command_rows()
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -364,7 +377,7 @@ class BatchGame:
         if not self.started:
             raise RuntimeError("BatchGame.step() called before reset()")
         b, m = self.batch_size, self.max_active
-        for dst, a, who in zip(self._u_rows, (u_d, u_a), ("defender", "attacker")):
+        for dst, a, who in zip(self._u_rows, (u_d, u_a), ("defender", "attacker"), strict=True):
             if type(a) is np.ndarray and a.shape == dst.shape and a.dtype.kind == "f":
                 dst[...] = a  # (finiteness is checked by the kernel, before any move)
             else:
@@ -420,10 +433,10 @@ class BatchGame:
         """
         b, m = self.batch_size, self.max_active
         out_d = np.empty((b, self.defender_obs_dim), dtype=np.float32)
-        out_a = np.empty((m, b, self.attacker_obs_dim), dtype=np.float32)
+        out_a = np.empty((m * b, self.attacker_obs_dim), dtype=np.float32)
         observe_games(self.pos, self.slot_active, self.slot_steps, self._remaining,
                       self._rho_a2, self._rho_d2, self._obs_scale, self._t_scale, out_d, out_a)
-        return out_d, out_a.reshape(m * b, -1)
+        return out_d, out_a
 
     def observe_defender(self) -> np.ndarray:
         """The defender's observations (see :meth:`observe`)."""

@@ -396,7 +396,7 @@ def _make_loop(digest: str) -> Any:
                 observe_games(pos, s_active, s_t, remaining, rho_a2, rho_d2, obs_scale, t_scale,
                               d_obs, a_obs)
                 _widen(d_obs, d_o)
-                _widen(a_obs[0], a_o)
+                _widen(a_obs, a_o)
                 stage = _S_PLAN
                 # the defender (AnalyticDefender._act, or a baseline's law)
                 if kd == D_ANALYTIC:
@@ -562,7 +562,7 @@ def play(pol_d: Policy, pol_a: Policy, game: BatchGame, bar: Any, outcomes: np.n
     dw = (np.empty((b, 7), np.float32), np.empty((b, 7)), np.empty((b, 4)), np.empty(b, i64),
           np.empty((b, 2)), np.zeros(b, i64), np.empty(b, i64), np.empty(b), np.empty(b, i64),
           np.empty((2, b)), np.empty(b), tab_x, tab_y, tab_ta)
-    aw = (np.empty((1, b, 7), np.float32), np.empty((b, 7)), np.empty(b), np.empty((b, 2)),
+    aw = (np.empty((b, 7), np.float32), np.empty((b, 7)), np.empty(b), np.empty((b, 2)),
           np.empty(b, i64), np.empty((b, 2)), np.empty((b, 2)), np.empty((b, 2)), np.empty(b),
           np.empty(b), np.empty(b, i64), np.empty(b), np.empty(b, np.int8), np.empty((b, 2)),
           np.empty(b, bool), np.zeros(1))

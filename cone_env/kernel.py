@@ -227,13 +227,14 @@ def observe_games(
 ) -> None:
     """Every player's observation of every game (the tables of :mod:`cone_env.core`),
     each entry computed in float64 and rounded once to float32: the defender's into
-    ``out_d`` (B, 3 + 4 m), the attacker slots' into ``out_a`` (m, B, 7, or 8 with the
+    ``out_d`` (B, 3 + 4 m), the attacker slots' into ``out_a`` (m B, 7, or 8 with the
     slot's active flag when m > 1). What a player does not sense is exactly +0.0, so
     nothing of it (not even a sign) reaches the player: the defender for an attacker
     beyond ``rho_a``, an attacker for the defender beyond ``rho_d``."""
     m = s_active.shape[0]
-    flag = out_a.shape[2] > 7
-    for i in range(pos.shape[1]):
+    flag = out_a.shape[1] > 7
+    b = pos.shape[1]
+    for i in range(b):
         xd, yd = pos[0, i, 0] * obs_scale, pos[0, i, 1] * obs_scale
         out_d[i, 0], out_d[i, 1] = xd, yd
         out_d[i, 2 + 4 * m] = remaining[i]
@@ -250,10 +251,11 @@ def observe_games(
             out_d[i, j + 2] = 1.0 if seen else 0.0
             out_d[i, j + 3] = t if seen else 0.0
             sensed = active and d2 <= rho_a2  # this attacker senses the defender
-            out_a[q, i, 0], out_a[q, i, 1] = xa, ya
-            out_a[q, i, 2], out_a[q, i, 3] = (xd, yd) if sensed else (0.0, 0.0)
-            out_a[q, i, 4] = 1.0 if sensed else 0.0
-            out_a[q, i, 5] = t
-            out_a[q, i, 6] = remaining[i]
+            r = q * b + i  # (its row, slot-major)
+            out_a[r, 0], out_a[r, 1] = xa, ya
+            out_a[r, 2], out_a[r, 3] = (xd, yd) if sensed else (0.0, 0.0)
+            out_a[r, 4] = 1.0 if sensed else 0.0
+            out_a[r, 5] = t
+            out_a[r, 6] = remaining[i]
             if flag:
-                out_a[q, i, 7] = 1.0 if active else 0.0
+                out_a[r, 7] = 1.0 if active else 0.0

@@ -154,7 +154,10 @@ class _ConeGame:
 
     def _refresh_obs(self) -> None:
         obs_d, obs_a = self.game.observe()
-        self._obs = {"defender": obs_d[0], **dict(zip(self._attackers, obs_a, strict=True))}
+        obs = {"defender": obs_d[0]}
+        for q, name in enumerate(self._attackers):  # (indexing rows: iterating is slower)
+            obs[name] = obs_a[q]
+        self._obs = obs
 
     def _infos(self, result: StepResult | None) -> dict[str, dict[str, Any]]:
         event = Event.NONE if result is None else int(result.event[0])
@@ -162,7 +165,10 @@ class _ConeGame:
             self._counts = self.game.running_counts(0)
         info = {"event": event, **self._counts}
         if result is None or result.slot_event is None:
-            return {"defender": info, **{a: dict(info) for a in self._attackers}}
+            infos = {"defender": info}
+            for a in self._attackers:  # (a loop: cheaper than a comprehension per step)
+                infos[a] = dict(info)
+            return infos
         return {
             "defender": info,
             **{

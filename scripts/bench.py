@@ -89,6 +89,9 @@ def aec_rate(n_joint: int) -> tuple[float, float, int]:
     pre-sampled random actions, finished episodes reset (also used by
     scripts/bench_versus.py)."""
     acts = _env_actions(n_joint)
+    warm = cone_env.env()  # the kernel's compiled code loads on the first step: not timed
+    warm.reset(seed=0)
+    warm.step(acts[0, 0])
 
     def aec() -> int:
         env = cone_env.env()
@@ -128,7 +131,7 @@ def bench_envs(size: str) -> list[Row]:
             wall, cpu, steps = run()
             out.append((steps / wall, steps / cpu))
     for name, goal, rates in (
-        ("AEC env cone_env.env(), joint steps/s", ">= 20,000", aec),
+        ("AEC env cone_env.env(), joint steps/s", ">= 60,000 (issue 21)", aec),
         ("parallel env, joint steps/s", "> AEC", parallel),
     ):
         rows.append(

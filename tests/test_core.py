@@ -661,3 +661,24 @@ def test_invariants_over_random_episodes(phi: float) -> None:
     assert (g.engagement == p.num_attackers).all()
     # the random policies produce every kind of outcome
     assert (tally.sum(axis=0)[1:] > 0).all(), tally.sum(axis=0)
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+@pytest.mark.parametrize("max_active", [1, 3])
+def test_a_copied_game_takes_its_own_commands(how: str, max_active: int) -> None:
+    """A pickled or deep-copied game steps as the original: its commands reach its own
+    state (the command rows are views, rebuilt on the copy), not the original's."""
+    import copy
+    import pickle
+
+    p = GameParams(max_active=max_active, arrival_times="periodic", period=1.0)
+    game = BatchGame(p, 3)
+    game.reset([1, 2, 3])
+    clone = pickle.loads(pickle.dumps(game)) if how == "pickle" else copy.deepcopy(game)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        u_d, u_a = rng.uniform(-1, 1, (3, 2)), rng.uniform(-1, 1, (3 * max_active, 2))
+        game.step(u_d, u_a)
+        clone.step(u_d, u_a)
+    np.testing.assert_array_equal(clone.pos, game.pos)
+    assert np.abs(game.pos[0]).max() > 0.1  # (the defenders moved)
