@@ -186,10 +186,11 @@ class _ConeGame:
         caught = result.slot_event == Event.CAPTURE
         return {"defender": r, **{a: -float(caught[q]) for q, a in enumerate(self._attackers)}}
 
-    def _world_step(self, u_d: np.ndarray, u_a: np.ndarray) -> tuple[StepResult, bool, bool]:
-        """Advance the game (``u_a``: one row per attacker slot); returns (result,
-        terminated, truncated)."""
-        result = self.game.step(u_d.reshape(1, 2), u_a.reshape(-1, 2))
+    def _world_step(self) -> tuple[StepResult, bool, bool]:
+        """Advance the game by the commands in ``_pending`` (the defender's row, then one
+        per attacker slot); returns (result, terminated, truncated)."""
+        u = self._pending
+        result = self.game.step(u[:1], u[1:])
         self.cycles += 1
         self._refresh_obs()
         if self._renderer is not None:
@@ -282,7 +283,7 @@ class raw_env(_ConeGame, AECEnv):
             return
         self._pending[self.possible_agents.index(agent)] = self._action(action, agent, aec=True)
         if self._selector.is_last():
-            result, term, trunc = self._world_step(self._pending[0], self._pending[1:])
+            result, term, trunc = self._world_step()
             self.rewards = self._rewards(result)
             self.terminations = dict.fromkeys(self.agents, term)
             self.truncations = dict.fromkeys(self.agents, trunc)
@@ -306,6 +307,7 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
     ) -> None:
         self._setup(params, max_cycles, render_mode, overrides)
         self.agents = []
+        self._pending = np.zeros((len(self.possible_agents), 2))
 
     def reset(
         self, seed: int | None = None, options: dict | None = None
@@ -327,9 +329,11 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for agents {missing}")
-        u_d = self._action(actions["defender"], "defender")
-        u_a = np.stack([self._action(actions[a], a) for a in self._attackers])
-        result, term, trunc = self._world_step(u_d, u_a)
+        u = self._pending  # (np.stack would cost a few us a step)
+        u[0] = self._action(actions["defender"], "defender")
+        for q, a in enumerate(self._attackers):
+            u[1 + q] = self._action(actions[a], a)
+        result, term, trunc = self._world_step()
         obs = {a: self._obs[a].copy() for a in self.agents}
         rewards = self._rewards(result)
         terms = dict.fromkeys(self.agents, term)
