@@ -239,34 +239,6 @@ def _check_inputs(params: GameParams, xd0: np.ndarray, theta_a0: np.ndarray):
     return xd0, theta_a0
 
 
-def _reach_deficit(
-    params: GameParams,
-    r: np.ndarray,
-    th_d: np.ndarray,
-    theta_a0: np.ndarray,
-    r_eng: np.ndarray,
-    ang_eng: np.ndarray,
-    tau: np.ndarray,
-    nonconvex: str,
-    via_centre_slack: float = 0.0,
-) -> np.ndarray:
-    """Path length from x_d0 to the engagement point minus tau (<= 0: reachable); a path
-    through the centre must leave ``via_centre_slack`` more."""
-    d_line = np.sqrt(
-        np.maximum(r * r + r_eng * r_eng - 2.0 * r * r_eng * np.cos(th_d - ang_eng), 0.0)
-    )
-    if params.phi <= math.pi / 2:
-        return d_line - tau
-    d_centre = r + r_eng + via_centre_slack
-    if nonconvex == "geodesic":
-        far = np.abs(th_d - ang_eng) > math.pi
-    else:
-        far = np.abs(th_d - theta_a0) > math.pi
-    if nonconvex == "cap":
-        return np.where(far, np.inf, d_line - tau)
-    return np.where(far, d_centre, d_line) - tau
-
-
 class PlanInputs(NamedTuple):
     """What the compiled search (:func:`plan_row`) reads, built by :func:`plan_inputs`."""
 
@@ -314,6 +286,68 @@ def plan_inputs(
 
 
 _PAPER, _CAP, _GEODESIC = (NONCONVEX.index(n) for n in ("paper", "cap", "geodesic"))
+
+
+@njit(cache=True)
+def reach_deficit(
+    line: float,
+    r_eng: float,
+    r_d: float,
+    tau: float,
+    wide: bool,
+    nonconvex: int,
+    far_bearing: bool,
+    far_entry: bool,
+    slack: float,
+) -> float:
+    """The defender's path length to the engagement point minus ``tau`` (<= 0:
+    reachable in time): the straight ``line``; in a cone wider than a half-plane
+    (``wide``), the path through the centre, ``r_d + r_eng`` and ``slack``, where the
+    ``nonconvex`` reading (index into NONCONVEX) says the straight one leaves the cone:
+    ``geodesic`` when the engagement point is more than pi from the defender in bearing
+    (``far_bearing``), ``paper`` when the entry angle is (``far_entry``); ``cap`` calls
+    that case unreachable."""
+    d = line - tau
+    if wide:
+        via = r_eng + r_d + slack - tau
+        if nonconvex == _GEODESIC:
+            if far_bearing:
+                d = via
+        elif far_entry:
+            d = math.inf if nonconvex == _CAP else via
+    return d
+
+
+@njit(cache=True)
+def _reach_rows(line: np.ndarray, r_eng: np.ndarray, r_d: float, tau: np.ndarray, wide: bool,
+                nonconvex: int, far_bearing: np.ndarray, far_entry: bool, slack: float,
+                out: np.ndarray) -> None:
+    for i in range(line.shape[0]):
+        out[i] = reach_deficit(line[i], r_eng[i], r_d, tau[i], wide, nonconvex, far_bearing[i],
+                               far_entry, slack)
+
+
+def _reach_deficit(
+    params: GameParams,
+    r: float,
+    th_d: float,
+    theta_a0: float,
+    r_eng: np.ndarray,
+    ang_eng: np.ndarray,
+    tau: np.ndarray,
+    nonconvex: str,
+    via_centre_slack: float = 0.0,
+) -> np.ndarray:
+    """:func:`reach_deficit` from the defender at polar ``(r, th_d)`` to each engagement
+    point ``(r_eng, ang_eng)`` at ``tau`` (the entry angle ``theta_a0``)."""
+    line = np.sqrt(np.maximum(r * r + r_eng * r_eng - 2.0 * r * r_eng * np.cos(th_d - ang_eng),
+                              0.0))
+    out = np.empty(line.shape)
+    _reach_rows(line, np.ascontiguousarray(r_eng, dtype=np.float64), float(r),
+                np.ascontiguousarray(tau, dtype=np.float64), params.phi > math.pi / 2,
+                NONCONVEX.index(nonconvex), np.abs(th_d - ang_eng) > math.pi,
+                bool(abs(th_d - theta_a0) > math.pi), float(via_centre_slack), out)
+    return out
 
 
 @njit(cache=True)
@@ -367,14 +401,10 @@ def plan_row(
             tau = cand[_TAU, j]
             ddx = cand[_EX, j] - xr
             ddy = sg * cand[_EY, j] - yr
-            d = math.sqrt(ddx * ddx + ddy * ddy) - tau
-            if wide:  # a path through the centre where the straight one leaves the cone
-                via = cand[_R_ENG, j] + via_r + slack - tau
-                if nonconvex == _GEODESIC:
-                    if abs(th_d - (ta + sg * cand[_PHI_ENG, j])) > math.pi:
-                        d = via
-                elif far_entry:  # the rule on the entry angle
-                    d = math.inf if nonconvex == _CAP else via
+            d = reach_deficit(math.sqrt(ddx * ddx + ddy * ddy), cand[_R_ENG, j], via_r, tau,
+                              wide, nonconvex,
+                              abs(th_d - (ta + sg * cand[_PHI_ENG, j])) > math.pi, far_entry,
+                              slack)
             abs_psi = abs(wrap_angle(ta + sg * cand[_PSI_REL, j]))  # wide cones: may pass pi
             good = abs(ta + sg * cand[_PHI_ENG, j]) <= phi + 1e-12 and abs_psi <= psi_max
             if good and not escape_ok:
