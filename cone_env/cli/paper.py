@@ -31,7 +31,8 @@ from cone_env.cli.io import (
 def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """``cone-eval paper``."""
     from cone_env import figures as F
-    from cone_env.experiments import PAPER_ANGLES_DEG, QUICK, report_markdown, run_paper
+    from cone_env.experiments import PAPER_ANGLES_DEG, QUICK, run_paper
+    from cone_env.report import report_markdown
 
     trials = args.trials or (QUICK["trials"] if args.quick else 100)
     attackers = args.attackers or (QUICK["attackers"] if args.quick else 200)
