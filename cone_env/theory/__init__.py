@@ -69,6 +69,7 @@ from cone_env.theory.conditions import (
     tangent_attacker_distance,
     tangent_theta,
 )
+from cone_env.theory.full_search import stackelberg_full
 from cone_env.theory.reach import (
     ENGAGEMENTS,
     ThetaMaxTable,
@@ -83,7 +84,6 @@ from cone_env.theory.reach import (
 from cone_env.theory.stackelberg import (
     TIE_TOL,
     StackelbergResult,
-    stackelberg_full,
     stackelberg_simplified,
 )
 
