@@ -271,9 +271,10 @@ def run_paper(
     one overall tqdm bar over the runs plus a bar per run. ``on_run(name, wall_s)`` is
     called after each run. ``workers``: processes per full-dynamics run (see
     :func:`~cone_env.evaluate.evaluate`). ``ray``: every run is a Ray task of one CPU
-    (:func:`cone_env.sweep.map_unordered`, in a :func:`cone_env.sweep.ray_session` the caller
-    opened), computed by the same calls with ``workers=1``: the same numbers, bit for bit;
-    the summary then says so under ``ray``.
+    (:func:`cone_env.ray_tasks.map_unordered`, in a
+    :func:`cone_env.ray_tasks.ray_session` the caller opened), computed by the same calls
+    with ``workers=1``: the same numbers, bit for bit; the summary then says so under
+    ``ray``.
     """
     if trials < 1 or attackers < 1:
         raise ValueError("trials and attackers must be >= 1")
@@ -393,7 +394,7 @@ def run_paper(
     ]
     summary["wall_s"] = total_wall
     if ray:
-        from cone_env.sweep import ray_info
+        from cone_env.ray_tasks import ray_info
 
         summary["ray"] = ray_info()
     summary["numbers"] = paper_numbers(summary)
@@ -424,7 +425,7 @@ def _run_on_ray(
 ) -> None:
     """Every job of :func:`run_paper` as a Ray task, into ``cache`` and ``walls`` (each run's
     own wall time, measured in its task) as they finish."""
-    from cone_env.sweep import map_unordered
+    from cone_env.ray_tasks import map_unordered
 
     calls = [(job, trials, attackers, seed) for job in jobs]
     with progress_bar(len(jobs), "cone-eval paper (Ray)", "run", progress) as bar:

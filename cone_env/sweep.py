@@ -19,11 +19,12 @@ with the product), read from a YAML (or JSON) mapping and/or ``cone-eval sweep``
 
 Each cell is computed by :func:`run_cell`: the policies built as ``cone-eval run`` builds
 them and :func:`cone_env.evaluate.evaluate` with the same arguments, so a cell's numbers are
-``cone-eval run``'s bit for bit for the same seed. :func:`map_unordered` runs calls as Ray
-tasks (one CPU each: Ray does the parallelism, so ``workers=1`` inside) or one after the
-other in this process, yielding each result as it finishes. The results are JSON lines
-keyed by :attr:`Cell.key` (a hash of everything that determines the numbers), which is what
-lets a rerun skip the cells already in the file.
+``cone-eval run``'s bit for bit for the same seed.
+:func:`~cone_env.ray_tasks.map_unordered` runs calls as Ray tasks (one CPU each: Ray does
+the parallelism, so ``workers=1`` inside) or one after the other in this process,
+yielding each result as it finishes. The results are JSON lines keyed by
+:attr:`Cell.key` (a hash of everything that determines the numbers), which is what lets
+a rerun skip the cells already in the file.
 
 Ray is optional (the ``cluster`` extra); nothing here imports it until it is asked for.
 """
@@ -35,17 +36,23 @@ import functools
 import hashlib
 import itertools
 import json
-import logging
 import math
 import numbers
 import os
 import socket
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cone_env.params import GameParams
+from cone_env.ray_tasks import (
+    OBJECT_STORE_MB,
+    map_unordered,
+    ray_available,
+    ray_info,
+    ray_session,
+)
 
 __all__ = [
     "GRID_KEYS",
@@ -104,11 +111,6 @@ DEFAULTS: dict[str, Any] = {
     "arrivals": 200,
 }
 """What a grid leaves out: ``cone-eval run``'s defaults."""
-
-OBJECT_STORE_MB = 200
-"""Object store of a local Ray instance, in MiB. Ray's default is 30% of the RAM, reserved
-for objects this workload never has: a cell's result is a few kB, a paper run's (with the
-analytic defender's logs) about a MB."""
 
 MACHINE_KEYS: tuple[str, ...] = ("wall_s", "env_steps_per_s", "workers", "host")
 """Keys of a result line that depend on where and how fast it ran, not on the cell: two lines
@@ -472,105 +474,6 @@ def read_results(path: str | Path, *, repair: bool = False) -> tuple[dict[str, d
     if tail and repair:
         os.truncate(p, end)
     return out, tail
-
-
-# -------------------------------------------------------------------------------- Ray
-def ray_available() -> bool:
-    """Whether Ray can be imported (the ``cluster`` extra)."""
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def _cpus() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def _check_reachable(address: str, timeout: float = 10.0) -> None:
-    """``ConnectionError`` at once when nothing answers at a ``HOST:PORT`` or
-    ``ray://HOST:PORT`` address: ``ray.init`` would retry for minutes, logging each try."""
-    hostport = address.removeprefix("ray://")
-    host, _, port = hostport.rpartition(":")
-    if not host or not port.isdigit():  # "auto", or a form Ray resolves itself
-        return
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
-    except OSError as e:
-        raise ConnectionError(f"nothing answers at {host}:{port} ({e.strerror or e})") from None
-
-
-@contextlib.contextmanager
-def ray_session(address: str | None = None, *, num_cpus: int | None = None) -> Iterator[None]:
-    """Ray for the block: a Ray already initialised in this process is used as it is (a
-    test's, a notebook's) and left running; otherwise ``address`` (or ``$RAY_ADDRESS``) is
-    joined, or a new local instance started with ``num_cpus`` (default: the CPUs this
-    process may use), a small object store (:data:`OBJECT_STORE_MB`), no dashboard and only
-    errors logged; what this function started, it shuts down. ``ConnectionError`` when
-    the address cannot be reached."""
-    import ray
-
-    if ray.is_initialized():
-        yield
-        return
-    address = address or os.environ.get("RAY_ADDRESS") or "local"
-    kw: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.ERROR}
-    if address == "local":  # "local": a new instance even if `ray start` runs here
-        kw.update(num_cpus=num_cpus or _cpus(), object_store_memory=OBJECT_STORE_MB * 2**20)
-    else:
-        _check_reachable(address)
-    ray.init(address=address, **kw)
-    try:
-        yield
-    finally:
-        ray.shutdown()
-
-
-def ray_info() -> dict[str, Any]:
-    """The Ray cluster this process is connected to: nodes alive and CPUs."""
-    import ray
-
-    nodes = [n for n in ray.nodes() if n.get("Alive")]
-    return {"nodes": len(nodes), "cpus": int(ray.cluster_resources().get("CPU", 0))}
-
-
-def map_unordered(
-    fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], *, use_ray: bool
-) -> Iterator[tuple[int, Any, BaseException | None]]:
-    """``fn(*calls[i])`` for each ``i``, yielded as ``(i, result, None)`` or
-    ``(i, None, error)`` as each finishes: as Ray tasks of one CPU each (in a
-    :func:`ray_session`; ``fn`` must be a module-level function, which workers import) or,
-    without ``use_ray``, one after the other in this process. Closing the iterator early
-    (an error, Ctrl-C) cancels the tasks not yet finished."""
-    if not use_ray:
-        for i, args in enumerate(calls):
-            try:
-                value = fn(*args)
-            except Exception as e:  # reported per call, as a task's failure is
-                yield i, None, e
-            else:
-                yield i, value, None
-        return
-    import ray
-
-    task = ray.remote(num_cpus=1)(fn)
-    pending = {task.remote(*args): i for i, args in enumerate(calls)}
-    refs = list(pending)
-    try:
-        while refs:
-            done, refs = ray.wait(refs, num_returns=1)
-            i = pending.pop(done[0])
-            try:
-                value = ray.get(done[0])
-            except ray.exceptions.RayError as e:
-                yield i, None, e
-            else:
-                yield i, value, None
-    finally:
-        for ref in refs:
-            with contextlib.suppress(Exception):
-                ray.cancel(ref, force=True)
 
 
 # ---------------------------------------------------------------------- summaries

@@ -56,7 +56,7 @@ def cmd_paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
     command = shlex.join([PROG, *argv])
     session: Any = contextlib.nullcontext()
     if getattr(args, "ray", False):
-        from cone_env.sweep import ray_available, ray_session
+        from cone_env.ray_tasks import ray_available, ray_session
 
         if not ray_available():
             raise UserError('--ray needs Ray: pip install "cone-env[cluster]"')
