@@ -38,6 +38,7 @@ import numpy as np
 import cone_env
 from cone_env.core import BatchGame, trial_seeds
 from cone_env.params import GameParams
+from cone_env.pz_env import raw_env
 
 Row = dict[str, Any]
 SIZES = ("full", "quick", "smoke")
@@ -84,17 +85,17 @@ def _env_actions(n_joint: int) -> np.ndarray:
     return np.random.default_rng(0).uniform(-1, 1, (n_joint + 1, 2, 2)).astype(np.float32)
 
 
-def aec_rate(n_joint: int) -> tuple[float, float, int]:
-    """(wall s, CPU s, joint steps) of ``cone_env.env()`` (default wrappers) under
-    pre-sampled random actions, finished episodes reset (also used by
-    scripts/bench_versus.py)."""
+def aec_rate(n_joint: int, make: Callable[[], Any] = cone_env.env) -> tuple[float, float, int]:
+    """(wall s, CPU s, joint steps) of ``make()`` (default ``cone_env.env()``, with
+    PettingZoo's wrappers) under pre-sampled random actions, finished episodes reset
+    (also used by scripts/bench_versus.py)."""
     acts = _env_actions(n_joint)
-    warm = cone_env.env()  # the kernel's compiled code loads on the first step: not timed
+    warm = make()  # the kernel's compiled code loads on the first step: not timed
     warm.reset(seed=0)
     warm.step(acts[0, 0])
 
     def aec() -> int:
-        env = cone_env.env()
+        env = make()
         env.reset(seed=0)
         i = 0
         for _ in env.agent_iter(2 * n_joint):
@@ -124,15 +125,36 @@ def bench_envs(size: str) -> list[Row]:
             env.step({"defender": acts[i, 0], "attacker": acts[i, 1]})
         return n_joint
 
+    game = BatchGame(GameParams(), 1)
+    game.reset(0)
+    cmd = acts.astype(np.float64)
+
+    def game_only() -> int:  # what the AEC env asks of the game per joint step
+        for i in range(n_joint):
+            if game.done[0]:
+                game.reset(None)
+            game.step(cmd[i, 0:1], cmd[i, 1:2])
+            game.observe()
+        return n_joint
+
     aec: list[tuple[float, float]] = []
+    raw: list[tuple[float, float]] = []
     parallel: list[tuple[float, float]] = []
+    alone: list[tuple[float, float]] = []
     for _ in range(_pick(size, 3, 3, 1)):
-        for out, run in ((aec, lambda: aec_rate(n_joint)), (parallel, lambda: _timed(par))):
+        for out, run in (
+            (aec, lambda: aec_rate(n_joint)),
+            (raw, lambda: aec_rate(n_joint, raw_env)),
+            (parallel, lambda: _timed(par)),
+            (alone, lambda: _timed(game_only)),
+        ):
             wall, cpu, steps = run()
             out.append((steps / wall, steps / cpu))
     for name, goal, rates in (
         ("AEC env cone_env.env(), joint steps/s", ">= 60,000 (issue 21)", aec),
+        ("AEC env without PettingZoo's wrappers (raw_env), joint steps/s", "", raw),
         ("parallel env, joint steps/s", "> AEC", parallel),
+        ("the game alone: a batch-1 step and observation, per s", "", alone),
     ):
         rows.append(
             _rounds_row(name, [r for r, _ in rates], "steps/s", goal, [c for _, c in rates])
