@@ -258,10 +258,10 @@ class BatchGame:
             params.arrival_times != "sequential",
         )
         self._u = np.zeros((1 + m, b, 2))
-        self._u_rows = self._command_rows()
         self._event = np.zeros((m, b), dtype=np.int64)
         self._event_point = np.zeros((m, b, 2))
         self._terminated = np.zeros(b, dtype=bool)
+        self._bind()
         # the result of a step in which nothing happened, shared and read-only
         nothing = (np.zeros(b, np.int64), np.zeros((b, 2)), np.zeros(b), np.zeros(b, bool))
         for arr in nothing:
@@ -289,19 +289,27 @@ class BatchGame:
         """``(B,)`` steps played in the first slot's engagement (a view)."""
         return self.slot_steps[0]
 
-    def _command_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """The defender's rows and the attacker rows (slot-major) of the commands, as
-        views of ``_u`` (a copy or a pickle would part them from it: rebuilt then)."""
-        return self._u[0], self._u[1:].reshape(self.max_active * self.batch_size, 2)
+    def _bind(self) -> None:
+        """What a step reuses: the defender's rows and the attacker rows (slot-major) of
+        the commands as views of ``_u``, and the kernel's arguments (the state's arrays,
+        changed in place only). A copy or a pickle would part them from the arrays:
+        rebuilt then."""
+        self._u_rows = (self._u[0], self._u[1:].reshape(self.max_active * self.batch_size, 2))
+        self._kernel_args = (
+            self.pos, self._u, self._entry_points, self.arrivals, self.arrival_steps,
+            self.slot_theta, self.slot_active, self.slot_steps, self.spawned, self.engagement,
+            self.steps, self.counts, self.done, self._remaining, self._event,
+            self._event_point, self._terminated, self._const,
+        )
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        del state["_u_rows"]
+        del state["_u_rows"], state["_kernel_args"]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._u_rows = self._command_rows()
+        self._bind()
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -377,17 +385,16 @@ class BatchGame:
         if not self.started:
             raise RuntimeError("BatchGame.step() called before reset()")
         b, m = self.batch_size, self.max_active
-        for dst, a, who in zip(self._u_rows, (u_d, u_a), ("defender", "attacker"), strict=True):
-            if type(a) is np.ndarray and a.shape == dst.shape and a.dtype.kind == "f":
-                dst[...] = a  # (finiteness is checked by the kernel, before any move)
-            else:
-                dst[...] = as_real_actions(a, dst.shape, f"{who} action")
-        ended = step_games(
-            self.pos, self._u, self._entry_points, self.arrivals, self.arrival_steps,
-            self.slot_theta, self.slot_active, self.slot_steps, self.spawned, self.engagement,
-            self.steps, self.counts, self.done, self._remaining, self._event,
-            self._event_point, self._terminated, self._const,
-        )
+        d_rows, a_rows = self._u_rows
+        # float arrays of the right shape as they are (the kernel checks finiteness before
+        # any move); anything else through the full check
+        if not (type(u_d) is np.ndarray and u_d.shape == d_rows.shape and u_d.dtype.kind == "f"):
+            u_d = as_real_actions(u_d, d_rows.shape, "defender action")
+        if not (type(u_a) is np.ndarray and u_a.shape == a_rows.shape and u_a.dtype.kind == "f"):
+            u_a = as_real_actions(u_a, a_rows.shape, "attacker action")
+        d_rows[...] = u_d
+        a_rows[...] = u_a
+        ended = step_games(*self._kernel_args)
         if ended < 0:  # a non-finite command: the check names the player and the row
             as_real_actions(u_d, (b, 2), "defender action")
             as_real_actions(u_a, (m * b, 2), "attacker action")

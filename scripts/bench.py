@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -239,11 +240,30 @@ def bench_core(size: str) -> list[Row]:
             wall, cpu, steps = core_rate(p, b, budget)
             rates.append(steps / wall)
             cpu_rates.append(steps / cpu)
-        goal = {1: "step <= 3 us", 1024: ">= 3x the numpy core (bench_versus.py)"}.get(b, "")
+        goal = {1024: ">= 3x the numpy core (bench_versus.py)"}.get(b, "")
         rows.append(
             _rounds_row(f"batched core, batch {b}, env-steps/s", rates, "steps/s", goal, cpu_rates)
         )
+    rows.append(_row("batched core, batch 1, one BatchGame.step (best of 5 x 20,000 calls)",
+                     step_alone_us(_pick(size, 20_000, 20_000, 200)), "us", "<= 3 us (issue 21)"))
     return rows
+
+
+def step_alone_us(n: int) -> float:
+    """Microseconds of one ``BatchGame.step`` at batch 1, with nothing around it (float64
+    commands of the right shape; both hold still, so an engagement ends only by timeout),
+    the best of five runs of ``n`` calls."""
+    game = BatchGame(GameParams(num_attackers=1000), 1)
+    game.reset(0)
+    u_d, u_a = np.zeros((1, 2)), np.zeros((1, 2))
+    game.step(u_d, u_a)
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            game.step(u_d, u_a)
+        best = min(best, time.perf_counter() - t0)
+    return best / n * 1e6
 
 
 # ------------------------------------------------------------------- evaluator
