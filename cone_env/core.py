@@ -291,9 +291,9 @@ class BatchGame:
 
     def _bind(self) -> None:
         """What a step reuses: the defender's rows and the attacker rows (slot-major) of
-        the commands as views of ``_u``, and the kernel's arguments (the state's arrays,
-        changed in place only). A copy or a pickle would part them from the arrays:
-        rebuilt then."""
+        the commands as views of ``_u``, and the kernel's arguments for a step and for the
+        observations (the state's arrays, changed in place only). A copy or a pickle
+        would part them from the arrays: rebuilt then."""
         self._u_rows = (self._u[0], self._u[1:].reshape(self.max_active * self.batch_size, 2))
         self._kernel_args = (
             self.pos, self._u, self._entry_points, self.arrivals, self.arrival_steps,
@@ -301,10 +301,14 @@ class BatchGame:
             self.steps, self.counts, self.done, self._remaining, self._event,
             self._event_point, self._terminated, self._const,
         )
+        self._observe_args = (
+            self.pos, self.slot_active, self.slot_steps, self._remaining, self._rho_a2,
+            self._rho_d2, self._obs_scale, self._t_scale,
+        )
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        del state["_u_rows"], state["_kernel_args"]
+        del state["_u_rows"], state["_kernel_args"], state["_observe_args"]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -441,8 +445,7 @@ class BatchGame:
         b, m = self.batch_size, self.max_active
         out_d = np.empty((b, self.defender_obs_dim), dtype=np.float32)
         out_a = np.empty((m * b, self.attacker_obs_dim), dtype=np.float32)
-        observe_games(self.pos, self.slot_active, self.slot_steps, self._remaining,
-                      self._rho_a2, self._rho_d2, self._obs_scale, self._t_scale, out_d, out_a)
+        observe_games(*self._observe_args, out_d, out_a)
         return out_d, out_a
 
     def observe_defender(self) -> np.ndarray:

@@ -259,6 +259,7 @@ class raw_env(_ConeGame, AECEnv):
         self.agents: list[str] = []
         self._selector = AgentSelector(self.possible_agents)
         self._pending = np.zeros((len(self.possible_agents), 2))
+        self._rows = {a: k for k, a in enumerate(self.possible_agents)}  # (rows of _pending)
 
     def observe(self, agent: str) -> np.ndarray:
         return self._obs[agent].copy()
@@ -281,7 +282,7 @@ class raw_env(_ConeGame, AECEnv):
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
             return
-        self._pending[self.possible_agents.index(agent)] = self._action(action, agent, aec=True)
+        self._pending[self._rows[agent]] = self._action(action, agent, aec=True)
         if self._selector.is_last():
             result, term, trunc = self._world_step()
             self.rewards = self._rewards(result)
