@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
-from cone_env.geometry import dot2, unit_rows
+from cone_env.geometry import unit_xy
 from cone_env.policy import Policy
 
 __all__ = [
@@ -16,7 +18,59 @@ __all__ = [
     "PurePursuitDefender",
     "RadialAttacker",
     "RandomPolicy",
+    "center_rows",
+    "evader_rows",
+    "pursuit_rows",
+    "radial_rows",
 ]
+
+
+# The laws, each a compiled function of rows of observations (float64 7-vectors; ``r``:
+# R_out, to world units): the policies' _act and the evaluator's compiled loop
+# (cone_env.fastplay) both run them.
+@njit(cache=True)
+def pursuit_rows(o: np.ndarray, r: float, out: np.ndarray) -> None:
+    """Pure pursuit: straight at the attacker while one is active, else still."""
+    for i in range(o.shape[0]):
+        ux, uy = unit_xy(o[i, 2] * r - o[i, 0] * r, o[i, 3] * r - o[i, 1] * r)
+        seen = 1.0 if o[i, 4] > 0.5 else 0.0
+        out[i, 0], out[i, 1] = ux * seen, uy * seen
+
+
+@njit(cache=True)
+def center_rows(o: np.ndarray, r: float, dt: float, out: np.ndarray) -> None:
+    """To the target centre at full speed, slowing on the last step to stop on it."""
+    for i in range(o.shape[0]):
+        ox, oy = o[i, 0] * r, o[i, 1] * r
+        speed = min(math.sqrt(ox * ox + oy * oy) / dt, 1.0)
+        ux, uy = unit_xy(-ox, -oy)
+        out[i, 0], out[i, 1] = ux * speed, uy * speed
+
+
+@njit(cache=True)
+def radial_rows(o: np.ndarray, r: float, out: np.ndarray) -> None:
+    """Straight toward the target centre at full speed."""
+    for i in range(o.shape[0]):
+        out[i, 0], out[i, 1] = unit_xy(-o[i, 0] * r, -o[i, 1] * r)
+
+
+@njit(cache=True)
+def evader_rows(o: np.ndarray, r: float, out: np.ndarray) -> None:
+    """Toward the target centre until the defender is sensed, then straight away from it."""
+    for i in range(o.shape[0]):
+        ox, oy = o[i, 0] * r, o[i, 1] * r
+        if o[i, 4] > 0.5:
+            out[i, 0], out[i, 1] = unit_xy(ox - o[i, 2] * r, oy - o[i, 3] * r)
+        else:
+            out[i, 0], out[i, 1] = unit_xy(-ox, -oy)
+
+
+def _commands(law: Callable[..., None], obs: np.ndarray, *args: float) -> np.ndarray:
+    """``law`` run over the rows of ``obs``: the commands, (n, 2)."""
+    o = np.ascontiguousarray(obs, dtype=np.float64)
+    out = np.empty((o.shape[0], 2))
+    law(o, *args, out)
+    return out
 
 
 class PurePursuitDefender(Policy):
@@ -27,8 +81,7 @@ class PurePursuitDefender(Policy):
     name: ClassVar[str] = "pure-pursuit"
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        v = self.view(obs)
-        return unit_rows(v.other - v.own) * v.visible[:, None]
+        return _commands(pursuit_rows, obs, self.params.r_out)
 
 
 class PureEvaderAttacker(Policy):
@@ -40,10 +93,7 @@ class PureEvaderAttacker(Policy):
     name: ClassVar[str] = "pure-evader"
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        v = self.view(obs)
-        inward = unit_rows(-v.own)
-        away = unit_rows(v.own - v.other)
-        return np.where(v.visible[:, None], away, inward)
+        return _commands(evader_rows, obs, self.params.r_out)
 
 
 class RadialAttacker(Policy):
@@ -53,7 +103,7 @@ class RadialAttacker(Policy):
     name: ClassVar[str] = "radial"
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        return unit_rows(-self.view(obs).own)
+        return _commands(radial_rows, obs, self.params.r_out)
 
 
 class CenterDefender(Policy):
@@ -63,11 +113,7 @@ class CenterDefender(Policy):
     name: ClassVar[str] = "center"
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        own = self.view(obs).own
-        r = np.sqrt(dot2(own, own))[:, None]
-        # full speed toward the centre, slowing on the last step so as to stop on it
-        speed = np.minimum(r / self.params.dt, 1.0)
-        return unit_rows(-own) * speed
+        return _commands(center_rows, obs, self.params.r_out, self.params.dt)
 
 
 class RandomPolicy(Policy):

@@ -71,6 +71,10 @@ from cone_env.baselines.simple import (
     PureEvaderAttacker,
     PurePursuitDefender,
     RadialAttacker,
+    center_rows,
+    evader_rows,
+    pursuit_rows,
+    radial_rows,
 )
 from cone_env.core import BatchGame
 from cone_env.geometry import _apollonius_rows, dot2
@@ -178,42 +182,23 @@ def _cycles(typingctx: Any) -> Any:
 
 # ------------------------------------------------------------------ the baselines
 @njit
-def _unit(x: float, y: float) -> tuple[float, float]:
-    """``geometry.unit_rows`` of one row."""
-    m = max(math.sqrt(x * x + y * y), 1e-300)
-    return x / m, y / m
-
-
-@njit
 def _defender_law(kind: int, o: np.ndarray, r: float, dt: float, out: np.ndarray) -> None:
-    """The baselines' laws (``baselines.simple``) on the observations ``o`` (float64):
-    pure pursuit, straight at the attacker while one is seen; centre, to the target
-    centre, landing on it."""
-    for i in range(o.shape[0]):
-        ox, oy = o[i, 0] * r, o[i, 1] * r
-        if kind == D_PURSUIT:
-            ux, uy = _unit(o[i, 2] * r - ox, o[i, 3] * r - oy)
-            seen = 1.0 if o[i, 4] > 0.5 else 0.0
-            out[i, 0], out[i, 1] = ux * seen, uy * seen
-        else:
-            speed = min(math.sqrt(ox * ox + oy * oy) / dt, 1.0)
-            ux, uy = _unit(-ox, -oy)
-            out[i, 0], out[i, 1] = ux * speed, uy * speed
+    """A baseline defender's law (``baselines.simple``, the same compiled functions)."""
+    if kind == D_PURSUIT:
+        pursuit_rows(o, r, out)
+    else:
+        center_rows(o, r, dt, out)
 
 
 @njit
 def _attacker_law(kind: int, o: np.ndarray, r: float, out: np.ndarray) -> None:
-    """Radial, to the target centre; pure evader, radial until it senses the defender,
-    then straight away from it."""
-    for i in range(o.shape[0]):
-        ox, oy = o[i, 0] * r, o[i, 1] * r
-        if kind == A_EVADER and o[i, 4] > 0.5:
-            out[i, 0], out[i, 1] = _unit(ox - o[i, 2] * r, oy - o[i, 3] * r)
-        else:
-            out[i, 0], out[i, 1] = _unit(-ox, -oy)
+    """A baseline attacker's law (``baselines.simple``, the same compiled functions)."""
+    if kind == A_EVADER:
+        evader_rows(o, r, out)
+    else:
+        radial_rows(o, r, out)
 
 
-# --------------------------------------------------------------- the loop's parts
 @njit
 def _widen(src: np.ndarray, dst: np.ndarray) -> None:
     """float32 observations into float64 (``np.asarray(obs, np.float64)``)."""

@@ -38,6 +38,7 @@ __all__ = [
     "slide_in_sector",
     "unit",
     "unit_rows",
+    "unit_xy",
     "wall_frames",
     "wall_sides",
 ]
@@ -142,9 +143,26 @@ def _wall_columns(
     return (float(w[0, 0]), float(w[0, 1])), *cols
 
 
+@njit(cache=True)
+def unit_xy(x: float, y: float) -> tuple[float, float]:
+    """``(x, y)`` scaled to unit length; the zero vector stays zero."""
+    m = max(math.sqrt(x * x + y * y), 1e-300)
+    return x / m, y / m
+
+
+@njit(cache=True)
+def _unit_rows(v: np.ndarray, out: np.ndarray) -> None:
+    for i in range(v.shape[0]):
+        out[i, 0], out[i, 1] = unit_xy(v[i, 0], v[i, 1])
+
+
 def unit_rows(v: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` (..., 2) scaled to unit length; zero rows stay zero."""
-    return v / np.maximum(np.sqrt(dot2(v, v)), 1e-300)[..., None]
+    """Rows of ``v`` (..., 2) scaled to unit length; zero rows stay zero
+    (:func:`unit_xy` over the rows)."""
+    v = np.asarray(v, dtype=np.float64)
+    out = np.empty(v.shape)
+    _unit_rows(_rows(v), out.reshape(-1, 2))
+    return out
 
 
 def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -275,6 +275,7 @@ def test_the_loops_cache_key_covers_the_modules_it_reaches() -> None:
     assert {
         "cone_env.fastplay", "cone_env.kernel", "cone_env.geometry", "cone_env.agents.defender",
         "cone_env.agents.attacker", "cone_env.theory.stackelberg", "cone_env.theory.capture",
+        "cone_env.baselines.simple",
     } <= reached.keys()
     assert len(fastplay.sources_digest()) == 64
 
