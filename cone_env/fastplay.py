@@ -80,7 +80,7 @@ from cone_env.core import BatchGame
 from cone_env.geometry import _apollonius_rows, dot2
 from cone_env.kernel import observe_games, step_games
 from cone_env.params import GameParams
-from cone_env.policy import Policy, policy_seeds
+from cone_env.policy import Policy, engagement_of, policy_seeds
 from cone_env.theory.stackelberg import PlanInputs
 
 __all__ = [
@@ -208,12 +208,6 @@ def _widen(src: np.ndarray, dst: np.ndarray) -> None:
 
 
 @njit
-def _engagement(o6: float, n: int) -> int:
-    """``policy.engagement_index`` of one row (``o6``: its "attackers remaining" entry)."""
-    return np.int64(min(max(n - np.rint(o6 * n), 0.0), n - 1.0))
-
-
-@njit
 def _defender_begin(dparts: Any, dw: Any, spawned: np.ndarray, n: int) -> tuple[int, int, int]:
     """The first half of ``AnalyticDefender._act``: read the observations; with new
     arrivals, their rows and entry angles (numpy's, from the episode's table; an
@@ -225,7 +219,7 @@ def _defender_begin(dparts: Any, dw: Any, spawned: np.ndarray, n: int) -> tuple[
     n_plan = n_req = 0
     if todo:
         for i in range(o.shape[0]):
-            eng[i] = _engagement(o[i, 6], n)
+            eng[i] = engagement_of(o[i, 6], n)
     if todo > 0:
         for i in range(o.shape[0]):
             if o[i, 4] > 0.5 and k[i] == 0:
@@ -273,7 +267,7 @@ def _attacker_begin(aparts: Any, aw: Any, n: int, r_out: float, nu: float) -> in
             rows[m] = i
             xa[m, 0], xa[m, 1] = o[i, 0] * r_out, o[i, 1] * r_out
             xd[m, 0], xd[m, 1] = o[i, 2] * r_out, o[i, 3] * r_out
-            eng[m] = _engagement(o[i, 6], n)
+            eng[m] = engagement_of(o[i, 6], n)
             kk[m] = k[i]
             m += 1
     _apollonius_rows(xa[:m], xd[:m], nu, dist, False, c[:m], r[:m])

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
 from cone_env.core import OBS_DIM, as_real_actions, attacker_obs_dim, defender_obs_dim
 from cone_env.geometry import unit_rows
@@ -35,6 +36,7 @@ __all__ = [
     "Policy",
     "SB3Adapter",
     "engagement_index",
+    "engagement_of",
     "policy_seeds",
     "radial_until_sensed",
 ]
@@ -123,12 +125,26 @@ class Focus:
         return out
 
 
+@njit(cache=True)
+def engagement_of(remaining: float, n: int) -> int:
+    """Index of the current engagement from a row's "attackers remaining" entry
+    (``remaining``, observation column 6) in an episode of ``n``; clamped to it."""
+    return np.int64(min(max(n - np.rint(remaining * n), 0.0), n - 1.0))
+
+
+@njit(cache=True)
+def _engagement_rows(obs: np.ndarray, n: int, out: np.ndarray) -> None:
+    for i in range(obs.shape[0]):
+        out[i] = engagement_of(obs[i, 6], n)
+
+
 def engagement_index(obs: np.ndarray, num_attackers: int) -> np.ndarray:
-    """Index of the current engagement of each row, read from the observations'
-    "attackers remaining" entry (column 6); clamped to the episode."""
-    n = num_attackers
-    # np.minimum/np.maximum rather than np.clip: the same values, less overhead
-    return np.minimum(np.maximum(n - np.rint(obs[:, 6] * n), 0), n - 1).astype(np.int64)
+    """Index of the current engagement of each row (:func:`engagement_of` over the rows
+    of the observations)."""
+    o = np.ascontiguousarray(obs, dtype=np.float64)
+    out = np.empty(o.shape[0], dtype=np.int64)
+    _engagement_rows(o, int(num_attackers), out)
+    return out
 
 
 def policy_seeds(game_seeds: Sequence[int], role: str, slots: int = 1) -> list[int]:
