@@ -125,6 +125,8 @@ nav:
       - cone_env.policy: api/policy.md
       - cone_env.registry: api/registry.md
       - cone_env.evaluate: api/evaluate.md
+      - cone_env.diagnostics: api/diagnostics.md
+      - cone_env.stats: api/stats.md
       - cone_env.theory: api/theory.md
       - cone_env.agents: api/agents.md
       - cone_env.baselines: api/baselines.md

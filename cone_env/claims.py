@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cone_env.evaluate import t_quantile_975
+from cone_env.stats import t_quantile_975
 
 __all__ = [
     "CONVERGENCE_TOL_PP",

@@ -30,95 +30,20 @@ from cone_env.core import BatchGame, Event, trial_seeds
 from cone_env.params import MAX_ENGAGEMENT_STEPS, GameParams
 from cone_env.policy import Policy, policy_seeds
 from cone_env.registry import make_policy
+from cone_env.stats import CI_METHOD, capture_ci95, mean_ci95, t_quantile_975
 
 __all__ = [
     "CI_METHOD",
     "MAX_ENGAGEMENTS",
     "MAX_ENGAGEMENT_STEPS",
-    "PHASES",
     "EvalResult",
     "capture_ci95",
     "check_size",
-    "diagnostics",
     "evaluate",
     "mean_ci95",
-    "phase_diagnostics",
-    "phase_row",
     "resolve_workers",
     "t_quantile_975",
 ]
-
-# two-sided 95% Student-t quantiles for small samples; larger ones use a
-# Cornish-Fisher expansion around the normal quantile (error < 1e-4 for df >= 10)
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262)
-
-
-def t_quantile_975(df: int) -> float:
-    """0.975 quantile of Student's t with ``df`` degrees of freedom."""
-    if df < 1:
-        raise ValueError(f"df must be >= 1, got {df}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = 1.959963984540054
-    return (
-        z
-        + (z**3 + z) / (4 * df)
-        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * df**3)
-    )
-
-
-def mean_ci95(x: np.ndarray) -> tuple[float, tuple[float, float]]:
-    """Mean and Student-t 95% confidence interval of the mean of ``x``."""
-    x = np.asarray(x, dtype=np.float64)
-    m = float(x.mean())
-    if len(x) < 2:
-        return m, (m, m)
-    half = t_quantile_975(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
-    return m, (m - half, m + half)
-
-
-CI_METHOD = "wilson-deff"
-"""Name of the capture-percentage interval of :func:`capture_ci95` (``capture_pct_ci95_method``
-in the JSON of ``cone-eval run`` and ``abstract``)."""
-
-
-def capture_ci95(per_trial_pct: np.ndarray, attackers: int) -> tuple[float, tuple[float, float]]:
-    """Mean of per-trial capture percentages and its 95% confidence interval, inside [0, 100].
-
-    Method ``wilson-deff``: the Wilson score interval of the capture proportion p (the mean
-    of the trials' capture fractions) with the effective sample size
-    ``n_eff = p (1 - p) / v``, where ``v = s^2 / T`` is the between-trial variance of that
-    mean (Kish's design effect), and the Student-t quantile with T - 1 degrees of freedom in
-    place of z. Each trial is a cluster of ``attackers`` engagements that are not
-    independent (the defender's position carries over), the trials are; this is the
-    interval for a proportion from a clustered sample (Korn & Graubard 1998, Dean & Pagano
-    2015). Unlike the Student-t interval of the mean, which it approaches for large
-    ``n_eff`` (the same figures to about 0.01 point at 100 trials x 200 attackers), it
-    stays within [0, 100] and has no zero width at a mean of 0 or 100.
-
-    Where every trial has the same percentage the spread tells nothing, and the design effect
-    is taken as 1 (``n_eff = T * attackers``: the binomial Wilson interval of all the
-    engagements). With one trial the spread cannot be estimated: the interval is (nan, nan).
-    """
-    pct = np.asarray(per_trial_pct, dtype=np.float64)
-    m = float(pct.mean())
-    t_n = len(pct)
-    if t_n < 2:
-        return m, (math.nan, math.nan)
-    p = min(max(m / 100.0, 0.0), 1.0)
-    pq = p * (1.0 - p)
-    var = float(np.var(pct / 100.0, ddof=1)) / t_n
-    # equal values can leave a rounding-sized variance: test the spread itself
-    n_eff = pq / var if np.ptp(pct) > 0.0 and pq > 0.0 and var > 0.0 else float(t_n * attackers)
-    k = t_quantile_975(t_n - 1) ** 2 / n_eff  # z^2 / n of the Wilson formula
-    centre = (p + k / 2.0) / (1.0 + k)
-    half = math.sqrt(k * pq + k * k / 4.0) / (1.0 + k)
-    # the Wilson interval holds p; exactly so at p = 0 or 1 (the sums above round)
-    lo = 0.0 if p == 0.0 else min(max(centre - half, 0.0), p)
-    hi = 1.0 if p == 1.0 else max(min(centre + half, 1.0), p)
-    return m, (100.0 * lo, 100.0 * hi)
-
 
 MAX_ENGAGEMENTS = 10**7
 """Most engagements (trials x attackers) of one evaluation or Monte-Carlo run: the arrays kept
@@ -497,115 +422,3 @@ def evaluate(
         policy_logs=played.logs,
         workers=n_workers,
     )
-
-
-def diagnostics(result: EvalResult) -> dict[str, Any]:
-    """What only full dynamics shows, for a run whose defender keeps an engagement log
-    (the analytic defender):
-
-    * ``sensed_before_plan``: share of planned captures in which the attacker sensed
-      the defender before the planned engagement (Lemma 2, lemma:sufficiency, says
-      never);
-    * ``planned_capture_not_captured``: share of planned captures that ended
-      otherwise, with the outcomes;
-    * ``capture_offset_from_planned_ac``: signed distance of each capture point from
-      the Apollonius circle the pursuit was built on (negative: inside);
-    * ``not_at_centre_after_restart``: share of arrivals following an engagement
-      without capture at which the defender was more than one step from the centre
-      (Algorithm 1 puts it there at once).
-    """
-    log = result.policy_logs.get("defender")
-    if log is None:
-        raise ValueError("diagnostics need a defender that keeps an engagement log (analytic)")
-    o = result.outcomes
-    planned = log["capturable"]
-    captured = o == Event.CAPTURE
-    n_planned = int(planned.sum())
-    failed = planned & ~captured
-    cap_planned = planned & captured
-    c = log["ac_centre"][cap_planned]
-    r = log["ac_radius"][cap_planned]
-    offset = np.sqrt(((result.event_points[cap_planned] - c) ** 2).sum(-1)) - r
-    after = np.zeros_like(captured)
-    after[:, 1:] = ~captured[:, :-1]  # the previous engagement ended without capture
-    dist0 = np.sqrt((log["xd0"] ** 2).sum(-1))
-    step = result.params.dt
-    away = after & (dist0 > step)
-
-    def share(num: np.ndarray | int, den: int) -> float | None:
-        return float(np.sum(num)) / den if den else None
-
-    out: dict[str, Any] = {
-        "planned_captures": n_planned,
-        "planned_capture_share": share(planned, planned.size),
-        "sensed_before_plan": share(log["sensed_early"] & planned, n_planned),
-        "planned_capture_not_captured": share(failed, n_planned),
-        "planned_capture_outcomes": {
-            "breach": int((failed & (o == Event.BREACH)).sum()),
-            "evasion": int((failed & (o == Event.EVASION)).sum()),
-            "timeout": int((failed & (o == Event.TIMEOUT)).sum()),
-        },
-        "unplanned_captures": int((~planned & captured).sum()),
-        "capture_offset_from_planned_ac": {
-            "mean": float(offset.mean()) if offset.size else None,
-            "min": float(offset.min()) if offset.size else None,
-            "max": float(offset.max()) if offset.size else None,
-            "p95_abs": float(np.percentile(np.abs(offset), 95)) if offset.size else None,
-        },
-        "arrivals_after_no_capture": int(after.sum()),
-        "not_at_centre_after_restart": share(away, int(after.sum())),
-        "mean_distance_from_centre_after_restart": float(dist0[after].mean())
-        if after.any()
-        else None,
-    }
-    att = result.policy_logs.get("attacker")
-    if att is not None and "mode" in att:
-        from cone_env.agents.attacker import MODE_NAMES
-
-        modes = att["mode"][planned]
-        out["attacker_choice_when_capture_planned"] = {
-            name: int((modes == i).sum()) for i, name in enumerate(MODE_NAMES) if i > 0
-        } | {"never_sensed": int((modes < 0).sum())}
-    return out
-
-
-def phase_diagnostics(result: EvalResult) -> dict[str, float]:
-    """Where any defender loses engagements, read from the analytic attacker's log.
-
-    Shares of all engagements: ``never_sensed`` (the attacker never sensed the
-    defender: the approach failed, the attacker went straight in), ``sensed_breach`` /
-    ``sensed_evade`` (sensed where the Apollonius circle let the attacker win: the
-    approach ended in a bad place), ``sensed_capture`` (sensed where capture was
-    certain) and ``capture_lost`` (of those, the ones not captured: the pursuit
-    failed). ``ValueError`` unless the attacker keeps a decision log.
-    """
-    log = result.policy_logs.get("attacker")
-    if log is None or "mode" not in log:
-        raise ValueError("phase diagnostics need an attacker that logs its decisions (analytic)")
-    from cone_env.agents.attacker import BREACH, CAPTURE, EVADE
-
-    mode = log["mode"]
-    captured = result.outcomes == Event.CAPTURE
-    n = mode.size
-    sensed_capture = mode == CAPTURE
-    return {
-        "never_sensed": float((mode < 0).sum()) / n,
-        "sensed_breach": float((mode == BREACH).sum()) / n,
-        "sensed_evade": float((mode == EVADE).sum()) / n,
-        "sensed_capture": float(sensed_capture.sum()) / n,
-        "capture_lost": float((sensed_capture & ~captured).sum())
-        / max(int(sensed_capture.sum()), 1),
-    }
-
-
-PHASES = ("never_sensed", "sensed_breach", "sensed_evade", "sensed_capture", "capture_lost")
-"""The keys of :func:`phase_diagnostics`, in the order of :func:`phase_row`."""
-
-
-def phase_row(result: EvalResult) -> list[float | str]:
-    """:func:`phase_diagnostics` as a row of a CSV log, blank when the attacker keeps no log."""
-    try:
-        ph = phase_diagnostics(result)
-    except ValueError:
-        return [""] * len(PHASES)
-    return [ph[k] for k in PHASES]

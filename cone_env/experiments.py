@@ -10,7 +10,7 @@ every run sees the same arrival angles: common random numbers make comparisons s
 1. theory: p*, q*, the Markov bounds at N and stationary (Lemmas 4-5) and the abstract
    Monte-Carlo of Algorithm 1 (Fig. capture_distribution, engagementset, capture_percentage);
 2. full dynamics, analytic vs analytic (Fig. capture_percentage, full-dynamics version) with
-   :func:`cone_env.evaluate.diagnostics`;
+   :func:`cone_env.diagnostics.diagnostics`;
 3. capture percentage against Phi for the paper's three parameter sets (Fig. angle_variation);
 4. the four defender/attacker pairings of subsection "Algorithm Comparison" (Fig. algo_compare);
 5. step-size convergence: experiment 2 again with ``dt`` and ``capture_radius`` halved.
@@ -42,17 +42,11 @@ from cone_env.claims import (
     paper_claims,
     paper_numbers,
 )
-from cone_env.evaluate import (
-    CI_METHOD,
-    EvalResult,
-    capture_ci95,
-    check_size,
-    diagnostics,
-    evaluate,
-    mean_ci95,
-)
+from cone_env.diagnostics import diagnostics
+from cone_env.evaluate import EvalResult, check_size, evaluate
 from cone_env.params import GameParams
 from cone_env.report import report_markdown
+from cone_env.stats import CI_METHOD, capture_ci95, mean_ci95
 from cone_env.theory import (
     MonteCarloResult,
     abstract_monte_carlo,
@@ -185,7 +179,7 @@ def abstract_to_dict(
 ) -> dict[str, Any]:
     """The keys of ``cone-eval run`` that apply to Algorithm 1 (every non-capture is a breach;
     no steps are simulated, so no ``env_steps``). The CI is that of ``run``
-    (:func:`~cone_env.evaluate.capture_ci95`; None with one trial)."""
+    (:func:`~cone_env.stats.capture_ci95`; None with one trial)."""
     mean, (lo, hi) = capture_ci95(mc.percent, mc.captures.shape[1])
     caps = int(mc.captures.sum())
     return {

@@ -303,9 +303,9 @@ def fig_capture_percentage(
 # --------------------------------------------------------------------- full dynamics
 def _band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over trials of capture-percentage curves (trials x arrivals) and, per arrival
-    count ``n``, the 95% interval of the report (:func:`cone_env.evaluate.capture_ci95`, the
+    count ``n``, the 95% interval of the report (:func:`cone_env.stats.capture_ci95`, the
     first ``n`` arrivals of each trial a cluster): the band ends at the printed interval."""
-    from cone_env.evaluate import capture_ci95
+    from cone_env.stats import capture_ci95
 
     curves = np.asarray(curves, dtype=np.float64)
     m = curves.mean(axis=0)
@@ -317,7 +317,7 @@ def _band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _difference_band(diff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over trials of paired differences of curves and its Student-t 95% band."""
-    from cone_env.evaluate import t_quantile_975
+    from cone_env.stats import t_quantile_975
 
     diff = np.asarray(diff, dtype=np.float64)
     m = diff.mean(axis=0)
@@ -330,7 +330,7 @@ def _difference_band(diff: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def _final_ci(curves: np.ndarray) -> tuple[float, float, float]:
     """The final capture percentage and its interval, as the report prints them."""
-    from cone_env.evaluate import capture_ci95
+    from cone_env.stats import capture_ci95
 
     c = np.asarray(curves)
     m, (lo, hi) = capture_ci95(c[:, -1], c.shape[1])

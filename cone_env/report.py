@@ -109,7 +109,7 @@ def report_markdown(summary: dict[str, Any]) -> str:
         f"Outcomes: {fd['captures']} captures, {fd['breaches']} breaches, {fd['evasions']} "
         f"evasions, {fd['timeouts']} timeouts; {fd['env_steps']:,} steps in {fd['wall_s']:.1f} s.\n"
     )
-    w("Diagnostics (`cone_env.evaluate.diagnostics`):\n")
+    w("Diagnostics (`cone_env.diagnostics.diagnostics`):\n")
     w("| diagnostic | value |")
     w("| --- | --- |")
     for k, v in _flatten(fd["diagnostics"]):

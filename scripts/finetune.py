@@ -60,7 +60,8 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from torch import nn
 
 from cone_env.cli import positive_int
-from cone_env.evaluate import PHASES, evaluate, phase_row
+from cone_env.diagnostics import PHASES, phase_row
+from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.vec_env import ConeVecEnv
 

@@ -49,7 +49,8 @@ from cone_env.baselines.policy_file import (
 from torch import nn
 
 from cone_env.cli import positive_int
-from cone_env.evaluate import PHASES, evaluate, phase_row
+from cone_env.diagnostics import PHASES, phase_row
+from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.policy import ROLES, Policy, radial_until_sensed
 from cone_env.registry import make_policy

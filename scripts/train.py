@@ -61,7 +61,8 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
 )
 
 import cone_env  # noqa: E402
-from cone_env.evaluate import PHASES, evaluate, phase_row  # noqa: E402
+from cone_env.diagnostics import PHASES, phase_row  # noqa: E402
+from cone_env.evaluate import evaluate  # noqa: E402
 from cone_env.params import GameParams  # noqa: E402
 from cone_env.vec_env import ConeVecEnv  # noqa: E402
 

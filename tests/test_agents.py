@@ -28,7 +28,8 @@ from cone_env.agents import AnalyticAttacker, AnalyticDefender
 
 import cone_env
 from cone_env.core import BatchGame, Event
-from cone_env.evaluate import diagnostics, evaluate
+from cone_env.diagnostics import diagnostics
+from cone_env.evaluate import evaluate
 from cone_env.params import GameParams
 from cone_env.policy import Policy, policy_seeds
 from cone_env.registry import make_policy

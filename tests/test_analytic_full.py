@@ -23,7 +23,8 @@ import numpy as np
 import pytest
 from cone_env.agents import AnalyticAttacker, AnalyticDefender
 
-from cone_env.evaluate import EvalResult, diagnostics, evaluate
+from cone_env.diagnostics import diagnostics
+from cone_env.evaluate import EvalResult, evaluate
 from cone_env.params import GameParams
 from cone_env.theory import stackelberg_full, stackelberg_simplified
 from cone_env.theory.conditions import in_engagement_set

@@ -329,7 +329,7 @@ def test_parked_defender_exploits_only_the_paper_attacker() -> None:
 
 
 def test_phase_diagnostics_split_every_engagement() -> None:
-    from cone_env.evaluate import PHASES, phase_diagnostics, phase_row
+    from cone_env.diagnostics import PHASES, phase_diagnostics, phase_row
 
     res = evaluate("pure-pursuit", "analytic", P, trials=2, attackers=20, seed=0)
     ph = phase_diagnostics(res)
