@@ -239,6 +239,7 @@ class BatchGame:
         self._t_scale = params.dt / params.max_engagement_time
         self.defender_obs_dim = defender_obs_dim(m)
         self.attacker_obs_dim = attacker_obs_dim(m)
+        self._timed = params.arrival_times != "sequential"  # (else: the next wave when empty)
         # the kernel's constants and buffers: the commands, and what a step reports
         # (the outer radius is inflated by 1e-12 so an attacker placed on the arc by
         # rounding is not counted as leaving it; numpy's cos and sin, as geometry's)
@@ -255,7 +256,7 @@ class BatchGame:
             (params.r_out * (1 + 1e-12)) ** 2,
             bool(params.phi <= math.pi / 2),
             int(params.arrivals_at_once),
-            params.arrival_times != "sequential",
+            self._timed,
         )
         self._u = np.zeros((1 + m, b, 2))
         self._event = np.zeros((m, b), dtype=np.int64)
@@ -371,7 +372,7 @@ class BatchGame:
             admit(
                 int(i), self.pos, self._entry_points, self.arrivals, self.arrival_steps,
                 self.slot_theta, self.slot_active, self.slot_steps, self.spawned, 0,
-                p.arrivals_at_once, p.arrival_times != "sequential",
+                p.arrivals_at_once, self._timed,
             )
         self.started = True
 

@@ -121,6 +121,8 @@ class _ConeGame:
         }
         self.state_space = spaces.Box(-1.0, 1.0, (3 + 5 * m,), np.float32)
         self.game = BatchGame(self.params, 1)
+        # the commands of a world step: the defender's row, then one per attacker slot
+        self._pending = np.zeros((len(self.possible_agents), 2))
         self._obs: dict[str, np.ndarray] = {}
         self._renderer: Any = None
         if render_mode is not None:
@@ -187,8 +189,8 @@ class _ConeGame:
         return {"defender": r, **{a: -float(caught[q]) for q, a in enumerate(self._attackers)}}
 
     def _world_step(self) -> tuple[StepResult, bool, bool]:
-        """Advance the game by the commands in ``_pending`` (the defender's row, then one
-        per attacker slot); returns (result, terminated, truncated)."""
+        """Advance the game by the commands in ``_pending``; returns (result, terminated,
+        truncated)."""
         u = self._pending
         result = self.game.step(u[:1], u[1:])
         self.cycles += 1
@@ -258,7 +260,6 @@ class raw_env(_ConeGame, AECEnv):
         self._setup(params, max_cycles, render_mode, overrides)
         self.agents: list[str] = []
         self._selector = AgentSelector(self.possible_agents)
-        self._pending = np.zeros((len(self.possible_agents), 2))
         self._rows = {a: k for k, a in enumerate(self.possible_agents)}  # (rows of _pending)
 
     def observe(self, agent: str) -> np.ndarray:
@@ -308,7 +309,6 @@ class ConeDefenseParallelEnv(_ConeGame, ParallelEnv):
     ) -> None:
         self._setup(params, max_cycles, render_mode, overrides)
         self.agents = []
-        self._pending = np.zeros((len(self.possible_agents), 2))
 
     def reset(
         self, seed: int | None = None, options: dict | None = None
